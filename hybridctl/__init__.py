@@ -12,9 +12,8 @@ matrix inequality (17).
 2
 """
 
-__version__ = "0.1.0"
-
 from . import disturbances, trajectories  # noqa: E402
+from ._version import __version__
 from .ctc import ComputedTorque  # noqa: E402
 from .errors import *  # noqa: E402,F403
 from .errors import __all__ as _errors_all  # noqa: E402
@@ -22,7 +21,8 @@ from .models import RobotModel, load_model  # noqa: E402
 from .perturb import perturb  # noqa: E402
 from .presets import presets  # noqa: E402  (the registry; shadows the submodule name on purpose)
 from .protocol import Controller, ControllerBase  # noqa: E402
-from .simulate import SimResult, simulate  # noqa: E402
+from .results import SimResult  # noqa: E402
+from .simulate import simulate  # noqa: E402
 
 __all__ = [
     "__version__",

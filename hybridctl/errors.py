@@ -66,7 +66,7 @@ class DivergenceError(HybridCtlError, RuntimeError):
     joint:
         Name of the first joint whose state diverged.
     result:
-        The partial :class:`~hybridctl.simulate.SimResult` up to that time,
+        The partial :class:`~hybridctl.results.SimResult` up to that time,
         so nothing computed before the divergence is lost.
     """
 

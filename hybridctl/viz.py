@@ -1195,7 +1195,7 @@ def _load(source, meta: dict) -> RobotModel:
 
 def _as_result(result):
     if isinstance(result, (str, os.PathLike)):
-        from .simulate import SimResult
+        from .results import SimResult
 
         return SimResult.load(result)
     return result
@@ -1207,7 +1207,7 @@ def robots_from_result(result, robot=None, urdf=None) -> tuple[RobotModel, Robot
     Parameters
     ----------
     result:
-        A :class:`~hybridctl.simulate.SimResult` (or a path to a saved one).
+        A :class:`~hybridctl.results.SimResult` (or a path to a saved one).
     robot:
         Override the nominal robot: a name, a URDF path or a RobotModel. Default: the
         result's ``nominal_robot`` (a robot name), else its ``nominal_urdf``, else ``robot``.
@@ -1225,7 +1225,7 @@ def robots_from_result(result, robot=None, urdf=None) -> tuple[RobotModel, Robot
         The result is not a hybridctl result, a robot cannot be rebuilt from it, or the
         joint count (nq, nv) of a robot differs from the result's.
     """
-    from .simulate import SimResult
+    from .results import SimResult
 
     source = None
     if isinstance(result, (str, os.PathLike)):
@@ -1417,7 +1417,7 @@ def replay(path, *, robot=None, urdf=None, speed: float = 1.0, fps: float = 30, 
     block:
         With a server: wait until Ctrl-C, then stop it (and return None); else return the open Viewer.
     """
-    from .simulate import SimResult
+    from .results import SimResult
 
     out = _out(out)
     result = SimResult.load(path)

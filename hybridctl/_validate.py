@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .errors import ParameterError, ShapeError
+from .errors import ParameterError, ShapeError, UnknownKeywordError
 
 
 def as_vector(value, size: int, name: str) -> np.ndarray:
@@ -55,3 +55,37 @@ def positive(value, name: str, *, allow_zero: bool = False) -> float:
         bound = ">= 0" if allow_zero else "> 0"
         raise ParameterError(f"{name} must be finite and {bound}, got {value!r}")
     return x
+
+
+def count(value, name: str, *, minimum: int = 1) -> int:
+    """Return ``value`` as an int >= ``minimum`` (bools and floats refused) or raise ParameterError."""
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ParameterError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    return int(value)
+
+
+def per_joint(value, n: int, name: str) -> np.ndarray:
+    """A scalar (the same for every joint) or an (n,) vector → finite float vector of shape (n,)."""
+    arr = np.asarray(value, dtype=float)
+    return as_vector(np.full(n, float(arr)) if arr.ndim == 0 else arr, n, name)
+
+
+def reject_unknown(owner: str, unknown, valid) -> None:
+    """Raise UnknownKeywordError naming ``unknown`` keywords of ``owner`` and listing the ``valid`` ones."""
+    if unknown:
+        raise UnknownKeywordError(
+            f"{owner}: unrecognized keywords {sorted(unknown)}; valid keywords are {sorted(valid)}")
+
+
+def state_shapes(q0, v0, nq: int, nv: int) -> tuple[np.ndarray, np.ndarray]:
+    """``(q0, v0)`` as float arrays of shapes (nq,) and (nv,), or ShapeError."""
+    q0 = np.asarray(q0, dtype=float)
+    v0 = np.asarray(v0, dtype=float)
+    if q0.shape != (nq,):
+        raise ShapeError(f"q0 has shape {q0.shape}, expected ({nq},)")
+    if v0.shape != (nv,):
+        raise ShapeError(f"v0 has shape {v0.shape}, expected ({nv},)")
+    return q0, v0
+
+
+__all__ = ["as_vector", "as_matrix", "as_spd", "positive", "count", "per_joint", "reject_unknown", "state_shapes"]

@@ -14,8 +14,8 @@ from __future__ import annotations
 import numpy as np
 import pinocchio as pin
 
-from ._validate import as_matrix
-from .errors import ParameterError, ShapeError
+from ._validate import as_matrix, state_shapes
+from .errors import ParameterError
 from .models import RobotModel, as_robot_model
 from .protocol import ControllerBase
 
@@ -115,14 +115,8 @@ class ComputedTorque(ControllerBase):
 
 
 def check_state_shapes(q0, v0, nq: int, nv: int):
-    """Validate initial state shapes (used by the simulator)."""
-    q0 = np.asarray(q0, dtype=float)
-    v0 = np.asarray(v0, dtype=float)
-    if q0.shape != (nq,):
-        raise ShapeError(f"q0 has shape {q0.shape}, expected ({nq},)")
-    if v0.shape != (nv,):
-        raise ShapeError(f"v0 has shape {v0.shape}, expected ({nv},)")
-    return q0, v0
+    """Deprecated alias of :func:`hybridctl._validate.state_shapes` (kept for callers of the old name)."""
+    return state_shapes(q0, v0, nq, nv)
 
 
 __all__ = ["ComputedTorque", "error_matrices", "check_gains"]

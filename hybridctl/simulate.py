@@ -27,9 +27,8 @@ import numpy as np
 import pinocchio as pin
 
 from . import disturbances as _dist
-from ._validate import positive
+from ._validate import count, positive, state_shapes
 from ._version import __version__ as _version
-from .ctc import check_state_shapes
 from .errors import DivergenceError, ParameterError, ShapeError
 from .models import RobotModel, as_robot_model, check_same_joints
 from .results import FORMAT, SimResult
@@ -133,8 +132,7 @@ def simulate(
     nq, nv = model.nq, model.nv
     T = positive(T, "T")
     dt = positive(dt, "dt")
-    if isinstance(substeps, bool) or not isinstance(substeps, (int, np.integer)) or substeps < 1:
-        raise ParameterError(f"substeps must be an integer >= 1, got {substeps!r}")
+    substeps = count(substeps, "substeps")
     if on_divergence not in ("raise", "return"):
         raise ParameterError(f"on_divergence must be 'raise' or 'return', got {on_divergence!r}")
     N = int(round(T / dt))
@@ -147,7 +145,7 @@ def simulate(
         if controller.model.nv != nv:
             raise ShapeError(f"controller is for nv={controller.model.nv}, plant has nv={nv}")
     q_d0, v_d0, a_d0 = evaluate(reference, 0.0, nq, nv)
-    q, v = check_state_shapes(q_d0 if q0 is None else q0, np.zeros(nv) if v0 is None else v0, nq, nv)
+    q, v = state_shapes(q_d0 if q0 is None else q0, np.zeros(nv) if v0 is None else v0, nq, nv)
     q, v = q.copy(), v.copy()
     if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
         raise ParameterError(f"q0 and v0 must be finite, got q0={q}, v0={v}")

@@ -19,8 +19,9 @@ from .errors import *  # noqa: E402,F403
 from .errors import __all__ as _errors_all  # noqa: E402
 from .models import RobotModel, load_model  # noqa: E402
 from .perturb import perturb  # noqa: E402
+from .plant import MeasurementModel, PinocchioPlant  # noqa: E402
 from .presets import presets  # noqa: E402  (the registry; shadows the submodule name on purpose)
-from .protocol import Controller, ControllerBase  # noqa: E402
+from .protocol import Controller, ControllerBase, Plant  # noqa: E402
 from .results import SimResult  # noqa: E402
 from .simulate import simulate  # noqa: E402
 
@@ -33,6 +34,9 @@ __all__ = [
     "ComputedTorque",
     "Controller",
     "ControllerBase",
+    "Plant",
+    "PinocchioPlant",
+    "MeasurementModel",
     "simulate",
     "SimResult",
     "trajectories",

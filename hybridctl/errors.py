@@ -77,6 +77,21 @@ class DivergenceError(HybridCtlError, RuntimeError):
         self.result = result
 
 
+class SourceError(HybridCtlError, RuntimeError):
+    """A part of the closed loop (reference, controller, disturbance) returned a bad value during a run.
+
+    Raised by :func:`~hybridctl.simulate` at the period it happened, naming the source, so that a NaN
+    torque is not reported as the plant diverging. ``source`` is ``"reference"``, ``"controller"`` or
+    ``"disturbance"``; ``time`` [s] is the control instant; ``result`` is the partial run up to it.
+    """
+
+    def __init__(self, message: str, *, source: str, time: float, result=None):
+        super().__init__(message)
+        self.source = source
+        self.time = time
+        self.result = result
+
+
 class OptionalDependencyError(HybridCtlError, ImportError):
     """An optional extra (e.g. ``viz``) is needed but not installed."""
 
@@ -106,6 +121,7 @@ __all__ = [
     "InfeasibleDesign",
     "SolverError",
     "DivergenceError",
+    "SourceError",
     "OptionalDependencyError",
     "ResultFileError",
     "PortInUseError",

@@ -14,6 +14,11 @@ A controller is an object with
     the simulator.
 
 Shapes: ``q``, ``q_d`` (nq,); ``v``, ``v_d``, ``a_d`` (nv,).
+
+A plant (:class:`Plant`) is the actual arm the controller drives: it holds the
+state, clamps the torque to what the arm can give, advances one control period
+with the torque held, and says when its state has diverged.
+:class:`hybridctl.plant.PinocchioPlant` is the reference implementation.
 """
 
 from __future__ import annotations
@@ -33,6 +38,36 @@ class Controller(Protocol):
                a_d: np.ndarray) -> np.ndarray: ...
 
 
+@runtime_checkable
+class Plant(Protocol):
+    """Structural type of a plant, as :func:`~hybridctl.simulate` uses it.
+
+    Attributes ``robot`` (the actual :class:`~hybridctl.models.RobotModel`: joint names, nq, nv),
+    ``q`` (nq,) and ``v`` (nv,) (the current state).
+    """
+
+    def reset(self, q0: np.ndarray, v0: np.ndarray) -> None:
+        """Put the plant at (q0, v0) and clear its counters."""
+
+    def limit(self, tau_cmd: np.ndarray) -> np.ndarray:
+        """The torque that reaches the arm (clamped, and counted, where the arm has limits)."""
+
+    def step(self, tau: np.ndarray, t: float, dt: float, disturbance=None) -> np.ndarray:
+        """Advance over [t, t + dt] with ``tau`` held and ``disturbance(t)`` added; return τ_d(t)."""
+
+    def diverged(self) -> bool:
+        """True when the state is non-finite or out of its bounds."""
+
+    def divergence(self) -> dict:
+        """Where it diverged: at least ``joint`` (name), ``index`` and ``velocity``."""
+
+    def saturation(self, periods: int) -> dict:
+        """``count``, ``max_excess``, ``limits`` and ``fraction`` (nv,) of the torque clamping."""
+
+    def describe(self) -> dict:
+        """JSON-serialisable description, recorded in results."""
+
+
 class ControllerBase:
     """Convenience base class: no internal state, no named parts."""
 
@@ -50,4 +85,4 @@ class ControllerBase:
         return {"name": self.name, "class": type(self).__name__}
 
 
-__all__ = ["Controller", "ControllerBase"]
+__all__ = ["Controller", "ControllerBase", "Plant"]

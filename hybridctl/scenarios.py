@@ -17,6 +17,7 @@ import dataclasses
 import numpy as np
 
 from .errors import ModelNotFoundError
+from .plant import MeasurementModel  # noqa: F401  (its home is plant.py; kept here for callers)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -109,32 +110,6 @@ def get(name: str, robot: str | None = None) -> Scenario:
     if key not in all_:
         raise ModelNotFoundError(f"unknown scenario {key!r}; valid scenarios are {sorted(all_)}")
     return all_[key]
-
-
-class MeasurementModel:
-    """``measure(k, t, q, v)`` for simulate(): Gaussian noise on q, v and a delay of k periods.
-
-    Noise on q is added in the tangent space (pin.integrate), so continuous joints stay valid.
-    """
-
-    def __init__(self, model, noise_q: float, noise_v: float, delay: int, seed: int):
-        import collections
-
-        self.model = model
-        self.noise_q, self.noise_v, self.delay = float(noise_q), float(noise_v), int(delay)
-        self.rng = np.random.default_rng(seed)
-        self.buffer = collections.deque(maxlen=self.delay + 1)
-
-    def __call__(self, k, t, q, v):
-        import pinocchio as pin
-
-        self.buffer.append((q.copy(), v.copy()))
-        qm, vm = self.buffer[0]
-        if self.noise_q:
-            qm = pin.integrate(self.model, qm, self.rng.normal(0.0, self.noise_q, self.model.nv))
-        if self.noise_v:
-            vm = vm + self.rng.normal(0.0, self.noise_v, self.model.nv)
-        return qm, vm
 
 
 __all__ = ["Scenario", "scenarios", "get", "MeasurementModel"]

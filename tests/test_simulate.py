@@ -169,3 +169,126 @@ def test_ctc_case1_leaves_steady_error(two_link):
     err_floor = np.abs(floor.e[late]).max(axis=0)
     assert np.all(err > 0.12), err
     assert np.all(err > 500 * err_floor), (err, err_floor)
+
+
+# -- the Plant seam ---------------------------------------------------------------------------------
+def test_simulate_on_a_plant_equals_simulate_on_its_model(two_link):
+    """A PinocchioPlant passed in gives bit-for-bit the run simulate builds from the model."""
+    actual = hc.perturb(two_link, mass_scale=2.0, length_scale=1.2)
+    ref = hc.trajectories.paper_two_link()
+    kw = dict(T=0.5, q0=[2.0, 2.0], disturbance=hc.disturbances.paper_two_link())
+    a = hc.simulate(actual, hc.ComputedTorque(two_link), ref, substeps=2, **kw)
+    b = hc.simulate(hc.PinocchioPlant(actual, substeps=2), hc.ComputedTorque(two_link), ref, **kw)
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.tau, b.tau)
+    assert b.meta["plant"]["plant"] == "pinocchio" and b.meta["substeps"] == 2
+
+
+def test_plant_options_belong_to_the_plant(two_link):
+    plant = hc.PinocchioPlant(two_link)
+    with pytest.raises(hc.ParameterError, match="substeps.*set them on"):
+        hc.simulate(plant, hc.ComputedTorque(two_link), hc.trajectories.paper_two_link(), T=0.01, substeps=2)
+
+
+class _Recording:
+    """A user plant: delegates to a PinocchioPlant and counts the calls (any object with the methods works)."""
+
+    def __init__(self, robot):
+        self._inner = hc.PinocchioPlant(robot)
+        self.robot = robot
+        self.steps = 0
+
+    q = property(lambda self: self._inner.q)
+    v = property(lambda self: self._inner.v)
+
+    def reset(self, q0, v0):
+        self._inner.reset(q0, v0)
+
+    def limit(self, tau):
+        return self._inner.limit(tau)
+
+    def step(self, tau, t, dt, disturbance=None):
+        self.steps += 1
+        return self._inner.step(tau, t, dt, disturbance)
+
+    def diverged(self):
+        return self._inner.diverged()
+
+    def divergence(self):
+        return self._inner.divergence()
+
+    def saturation(self, periods):
+        return self._inner.saturation(periods)
+
+    def describe(self):
+        return {"plant": "recording"}
+
+
+def test_any_object_with_the_plant_methods_is_a_plant(two_link):
+    plant = _Recording(two_link)
+    assert isinstance(plant, hc.Plant)
+    r = hc.simulate(plant, hc.ComputedTorque(two_link), hc.trajectories.paper_two_link(), T=0.05)
+    assert plant.steps == 50 and r.meta["plant"] == {"plant": "recording"}
+
+
+# -- blame the right source (a NaN is not the plant's fault) -----------------------------------------
+def _nan_after(fn, t_bad, shape=None):
+    def wrapped(t):
+        out = fn(t)
+        if t >= t_bad:
+            if shape is not None:
+                return np.zeros(shape)
+            return tuple(np.full_like(np.asarray(x, dtype=float), np.nan) for x in out) if isinstance(out, tuple) \
+                else np.full_like(np.asarray(out, dtype=float), np.nan)
+        return out
+    return wrapped
+
+
+def test_nan_reference_is_blamed_on_the_reference(two_link):
+    ref = _nan_after(hc.trajectories.paper_two_link(), 0.02)
+    with pytest.raises(hc.SourceError, match="reference") as err:
+        hc.simulate(two_link, hc.ComputedTorque(two_link), ref, T=0.1)
+    assert err.value.source == "reference" and err.value.time == pytest.approx(0.02)
+    assert err.value.result.t[-1] == pytest.approx(0.021)  # the partial run is kept
+
+
+class _NaNAfter(hc.ControllerBase):
+    def __init__(self, inner, t_bad, shape=None):
+        self.inner, self.t_bad, self.shape, self.robot = inner, t_bad, shape, inner.robot
+
+    def update(self, t, q, v, q_d, v_d, a_d):
+        tau = self.inner.update(t, q, v, q_d, v_d, a_d)
+        if t >= self.t_bad:
+            return np.zeros(self.shape) if self.shape is not None else tau * np.nan
+        return tau
+
+
+def test_nan_torque_is_blamed_on_the_controller(two_link):
+    ctrl = _NaNAfter(hc.ComputedTorque(two_link), 0.03)
+    with pytest.raises(hc.SourceError, match="controller returned a non-finite torque") as err:
+        hc.simulate(two_link, ctrl, hc.trajectories.paper_two_link(), T=0.1, on_divergence="return")
+    assert err.value.source == "controller" and err.value.time == pytest.approx(0.03)
+
+
+def test_wrong_torque_shape_later_in_a_run_is_not_broadcast(two_link):
+    ctrl = _NaNAfter(hc.ComputedTorque(two_link), 0.03, shape=(1,))
+    with pytest.raises(hc.SourceError, match=r"shape \(1,\), expected \(2,\)") as err:
+        hc.simulate(two_link, ctrl, hc.trajectories.paper_two_link(), T=0.1)
+    assert err.value.source == "controller" and len(err.value.result.tau) == 30
+
+
+def test_nan_disturbance_is_blamed_on_the_disturbance(two_link):
+    dist = _nan_after(hc.disturbances.paper_two_link(), 0.04)
+    with pytest.raises(hc.SourceError, match="disturbance") as err:
+        hc.simulate(two_link, hc.ComputedTorque(two_link), hc.trajectories.paper_two_link(), T=0.1,
+                    disturbance=dist)
+    assert err.value.source == "disturbance"
+
+
+def test_wrong_disturbance_shape_later_is_an_error(two_link):
+    dist = _nan_after(hc.disturbances.paper_two_link(), 0.04, shape=(3,))
+    with pytest.raises(hc.SourceError, match=r"disturbance returned shape \(3,\)") as err:
+        hc.simulate(two_link, hc.ComputedTorque(two_link), hc.trajectories.paper_two_link(), T=0.1,
+                    disturbance=dist)
+    # t = 0.04 is the last RK4 stage of period 39 (which starts at 0.039): 39 periods completed
+    assert err.value.result is not None and len(err.value.result.tau) == 39

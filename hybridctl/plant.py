@@ -1,0 +1,210 @@
+"""The actual plant, Eq. (5), and how the controller sees it.
+
+A plant holds the state (q, v) of the *actual* arm and advances it over one
+control period with the torque held constant (zero-order hold), as on a real
+digital controller:
+
+    M(q) q̈ + C(q, q̇) q̇ + G(q) = τ + τ_d(t).
+
+:class:`PinocchioPlant` integrates (5) with classical RK4 (``substeps`` steps per
+period), accelerations from ``pinocchio.aba`` on the actual model, configurations
+advanced with ``pinocchio.integrate`` so continuous joints stay on their circle;
+the disturbance is evaluated at the RK4 stage times. It clamps torques to the
+effort limits and keeps count of how often and by how much, and it says when the
+state has diverged. Any other simulator is one more class with the same methods
+(:class:`hybridctl.protocol.Plant`).
+
+:class:`MeasurementModel` is the other side: what the controller measures of the
+plant's state (Gaussian noise, a delay of k periods).
+"""
+
+from __future__ import annotations
+
+import collections
+
+import numpy as np
+import pinocchio as pin
+
+from ._validate import count, positive, state_shapes
+from .errors import ParameterError, ShapeError, SourceError
+from .models import RobotModel, as_robot_model
+
+
+def torque_limits_of(robot: RobotModel, torque_limits=None) -> np.ndarray:
+    """The (nv,) torque limits [N·m] (inf: none) that ``torque_limits`` asks for on ``robot``.
+
+    None: the URDF effort limits where it gives any (none for the two-link arm); False: no
+    limits; True or "urdf": the URDF's; a scalar or (nv,) array of positive limits.
+    """
+    nv = robot.nv
+    if torque_limits is False or torque_limits is None and not np.any(np.isfinite(robot.effort_limit)):
+        return np.full(nv, np.inf)
+    if torque_limits is None or torque_limits is True or (isinstance(torque_limits, str) and torque_limits == "urdf"):
+        return robot.effort_limit
+    lim = np.asarray(torque_limits, dtype=float)
+    if lim.ndim == 0:
+        lim = np.full(nv, float(lim))
+    if lim.shape != (nv,):
+        raise ShapeError(f"torque_limits has shape {lim.shape}, expected ({nv},) or a scalar")
+    if np.any(~(lim > 0)):
+        raise ParameterError(f"torque_limits must be > 0 (inf for none), got {lim.tolist()}")
+    return lim
+
+
+class PinocchioPlant:
+    """The actual arm stepped by Pinocchio: RK4 on ``aba`` / ``integrate`` with a held torque.
+
+    Parameters
+    ----------
+    actual:
+        A :class:`~hybridctl.models.RobotModel` (e.g. from :func:`~hybridctl.perturb`) or a
+        ``pinocchio.Model``.
+    substeps:
+        RK4 steps per control period (default 1; the held torque is constant over each).
+    torque_limits:
+        See :func:`torque_limits_of` (default: the URDF effort limits, if any).
+    max_velocity:
+        |v| above this [rad/s] counts as divergence (as does any non-finite state).
+    """
+
+    name = "pinocchio"
+    integrator = "RK4 (pinocchio.aba, pinocchio.integrate), zero-order hold"
+
+    def __init__(self, actual, *, substeps: int = 1, torque_limits=None, max_velocity: float = 1e4):
+        self.robot = as_robot_model(actual)
+        self.model = self.robot.model
+        self.substeps = count(substeps, "substeps")
+        self.limits = torque_limits_of(self.robot, torque_limits)
+        self.max_velocity = positive(max_velocity, "max_velocity")
+        self.data = self.model.createData()
+        self._clamp = bool(np.any(np.isfinite(self.limits)))
+        self._neg_limits = -self.limits
+        self._zero = np.zeros(self.model.nv)
+        self._last_disturbance = ()
+        self.q = np.asarray(pin.neutral(self.model), dtype=float)
+        self.v = np.zeros(self.model.nv)
+        self._reset_counts()
+
+    @property
+    def nq(self) -> int:
+        return self.model.nq
+
+    @property
+    def nv(self) -> int:
+        return self.model.nv
+
+    def _reset_counts(self) -> None:
+        self.saturation_count = np.zeros(self.model.nv, dtype=int)
+        self.saturation_excess = np.zeros(self.model.nv)
+
+    def reset(self, q0, v0) -> None:
+        """Put the plant at (q0, v0), shapes (nq,), (nv,), and clear the saturation counts."""
+        q, v = state_shapes(q0, v0, self.nq, self.nv)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+            raise ParameterError(f"q0 and v0 must be finite, got q0={q}, v0={v}")
+        self.q, self.v = q.copy(), v.copy()
+        self._reset_counts()
+
+    def limit(self, tau_cmd: np.ndarray) -> np.ndarray:
+        """The torque that reaches the arm: ``tau_cmd`` clamped to the limits, counted per joint."""
+        if not self._clamp:
+            return tau_cmd
+        tau = np.minimum(np.maximum(tau_cmd, self._neg_limits), self.limits)
+        over = np.abs(tau_cmd) - self.limits
+        hit = over > 0
+        if hit.any():
+            self.saturation_count += hit
+            np.maximum(self.saturation_excess, np.where(hit, over, 0.0), out=self.saturation_excess)
+        return tau
+
+    def _disturbance(self, disturbance, t: float) -> np.ndarray:
+        d = disturbance(t)
+        if np.shape(d) != (self.model.nv,):
+            raise SourceError(f"disturbance returned shape {np.shape(d)} at t={t:.6g} s, expected ({self.model.nv},)",
+                              source="disturbance", time=float(t))
+        return d
+
+    def step(self, tau: np.ndarray, t: float, dt: float, disturbance=None) -> np.ndarray:
+        """Advance (q, v) over [t, t + dt] with ``tau`` held; returns τ_d(t) (zeros without a disturbance)."""
+        model, data, aba, integrate = self.model, self.data, pin.aba, pin.integrate
+        q, v = self.q, self.v
+        h = dt / self.substeps
+        zero = self._zero
+        d_first = zero
+        for j in range(self.substeps):
+            t0 = t + j * h
+            if disturbance is not None:
+                d0 = self._disturbance(disturbance, t0)
+                d1 = self._disturbance(disturbance, t0 + 0.5 * h)
+                d2 = self._disturbance(disturbance, t0 + h)
+                self._last_disturbance = (d0, d1, d2)
+                if j == 0:
+                    d_first = d0
+            else:
+                d0 = d1 = d2 = zero
+            a1 = aba(model, data, q, v, tau + d0)
+            v2 = v + 0.5 * h * a1
+            a2 = aba(model, data, integrate(model, q, 0.5 * h * v), v2, tau + d1)
+            v3 = v + 0.5 * h * a2
+            a3 = aba(model, data, integrate(model, q, 0.5 * h * v2), v3, tau + d1)
+            v4 = v + h * a3
+            a4 = aba(model, data, integrate(model, q, h * v3), v4, tau + d2)
+            q = integrate(model, q, (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4))
+            v = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        self.q, self.v = q, v
+        return d_first
+
+    def diverged(self) -> bool:
+        """True when the state is non-finite or a joint is faster than ``max_velocity``."""
+        q, v = self.q, self.v
+        return not (np.isfinite(q).all() and np.isfinite(v).all() and np.abs(v).max() <= self.max_velocity)
+
+    def divergence(self) -> dict:
+        """Where the state has gone: the joint that is furthest gone and its velocity."""
+        v = self.v
+        mag = np.abs(np.nan_to_num(v, nan=np.inf))
+        j = int(np.argmax(mag))
+        return {"joint": self.robot.dof_names[j], "index": j,
+                "velocity": float(v[j]) if np.isfinite(v[j]) else str(v[j])}
+
+    def disturbance_finite(self) -> bool:
+        """Whether the disturbance values of the last step were all finite (for blaming the right source)."""
+        return all(np.all(np.isfinite(d)) for d in self._last_disturbance)
+
+    def saturation(self, periods: int) -> dict:
+        """``count`` (nv,) clamped periods per joint, ``max_excess`` (nv,) [N·m], ``limits``, ``fraction``."""
+        return {"count": self.saturation_count.copy(), "max_excess": self.saturation_excess.copy(),
+                "limits": self.limits, "fraction": self.saturation_count / max(periods, 1)}
+
+    def describe(self) -> dict:
+        """JSON-serialisable description, recorded in the result's metadata."""
+        return {"plant": self.name, "integrator": self.integrator, "substeps": self.substeps,
+                "max_velocity": self.max_velocity}
+
+    def __repr__(self) -> str:
+        return f"PinocchioPlant({self.robot.name!r}, substeps={self.substeps})"
+
+
+class MeasurementModel:
+    """``measure(k, t, q, v)`` for :func:`~hybridctl.simulate`: Gaussian noise on q, v and a delay of k periods.
+
+    Noise on q is added in the tangent space (``pin.integrate``), so continuous joints stay valid.
+    """
+
+    def __init__(self, model, noise_q: float, noise_v: float, delay: int, seed: int):
+        self.model = getattr(model, "model", model)
+        self.noise_q, self.noise_v, self.delay = float(noise_q), float(noise_v), int(delay)
+        self.rng = np.random.default_rng(seed)
+        self.buffer = collections.deque(maxlen=self.delay + 1)
+
+    def __call__(self, k, t, q, v):
+        self.buffer.append((q.copy(), v.copy()))
+        qm, vm = self.buffer[0]
+        if self.noise_q:
+            qm = pin.integrate(self.model, qm, self.rng.normal(0.0, self.noise_q, self.model.nv))
+        if self.noise_v:
+            vm = vm + self.rng.normal(0.0, self.noise_v, self.model.nv)
+        return qm, vm
+
+
+__all__ = ["PinocchioPlant", "MeasurementModel", "torque_limits_of"]

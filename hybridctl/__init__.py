@@ -12,14 +12,14 @@ matrix inequality (17).
 2
 """
 
-from . import disturbances, trajectories  # noqa: E402
+from . import disturbances, plants, trajectories  # noqa: E402
 from ._version import __version__
 from .ctc import ComputedTorque  # noqa: E402
 from .errors import *  # noqa: E402,F403
 from .errors import __all__ as _errors_all  # noqa: E402
 from .models import RobotModel, load_model  # noqa: E402
 from .perturb import perturb  # noqa: E402
-from .plant import MeasurementModel, PinocchioPlant  # noqa: E402
+from .plants import MeasurementModel, PinocchioPlant  # noqa: E402
 from .presets import presets  # noqa: E402  (the registry; shadows the submodule name on purpose)
 from .protocol import Controller, ControllerBase, Plant  # noqa: E402
 from .results import SimResult  # noqa: E402
@@ -37,6 +37,7 @@ __all__ = [
     "Plant",
     "PinocchioPlant",
     "MeasurementModel",
+    "plants",
     "simulate",
     "SimResult",
     "trajectories",

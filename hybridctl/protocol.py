@@ -18,7 +18,7 @@ Shapes: ``q``, ``q_d`` (nq,); ``v``, ``v_d``, ``a_d`` (nv,).
 A plant (:class:`Plant`) is the actual arm the controller drives: it holds the
 state, clamps the torque to what the arm can give, advances one control period
 with the torque held, and says when its state has diverged.
-:class:`hybridctl.plant.PinocchioPlant` is the reference implementation.
+:class:`hybridctl.plants.PinocchioPlant` is the reference implementation.
 """
 
 from __future__ import annotations

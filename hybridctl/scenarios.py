@@ -17,7 +17,7 @@ import dataclasses
 import numpy as np
 
 from .errors import ModelNotFoundError
-from .plant import MeasurementModel  # noqa: F401  (its home is plant.py; kept here for callers)
+from .plants import MeasurementModel  # noqa: F401  (its home is plants/; kept here for callers)
 
 
 @dataclasses.dataclass(frozen=True)

@@ -6,7 +6,7 @@ holds it constant (zero-order hold) while it advances the actual arm, Eq. (5),
 
     M(q) q̈ + C(q, q̇) q̇ + G(q) = τ + τ_d(t),
 
-over [t_k, t_k + dt] (:mod:`hybridctl.plant`: RK4 on ``pinocchio.aba`` by
+over [t_k, t_k + dt] (:mod:`hybridctl.plants`: RK4 on ``pinocchio.aba`` by
 default, or any :class:`~hybridctl.protocol.Plant`). This module is the loop
 only: it checks what each part returns, logs every signal, and says which part
 failed when one does.
@@ -29,7 +29,7 @@ from ._validate import count, positive, state_shapes
 from ._version import __version__ as _version
 from .errors import DivergenceError, ParameterError, ShapeError, SourceError, TrajectoryError
 from .models import RobotModel, check_same_joints
-from .plant import PinocchioPlant
+from .plants import PinocchioPlant
 from .protocol import Plant
 from .results import FORMAT, SimResult
 from .trajectories import evaluate
@@ -230,7 +230,7 @@ def simulate(
     Parameters
     ----------
     actual:
-        The plant: any :class:`~hybridctl.protocol.Plant` (e.g. :class:`~hybridctl.plant.PinocchioPlant`),
+        The plant: any :class:`~hybridctl.protocol.Plant` (e.g. :class:`~hybridctl.plants.PinocchioPlant`),
         or a RobotModel (e.g. from :func:`~hybridctl.perturb`) or pinocchio.Model with the same joints
         as the controller's nominal model, which is stepped by a PinocchioPlant.
     controller:
@@ -247,13 +247,13 @@ def simulate(
         Control period [s] (default 1 ms).
     substeps, torque_limits, max_velocity:
         Options of the PinocchioPlant built when ``actual`` is a model (defaults 1, the URDF effort
-        limits where the URDF gives them, 1e4 rad/s); see :class:`~hybridctl.plant.PinocchioPlant`.
+        limits where the URDF gives them, 1e4 rad/s); see :class:`~hybridctl.plants.PinocchioPlant`.
     on_divergence:
         "raise" (DivergenceError carrying the partial result) or "return" (a result with
         ``diverged=True``).
     measure:
         Optional ``measure(k, t, q, v) -> (q_meas, v_meas)`` for sensor noise or delay
-        (:class:`~hybridctl.plant.MeasurementModel`).
+        (:class:`~hybridctl.plants.MeasurementModel`).
     callback:
         Optional ``callback(t, q, v, q_d)`` called every ``callback_every`` periods.
     viz:

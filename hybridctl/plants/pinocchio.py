@@ -1,4 +1,4 @@
-"""The actual plant, Eq. (5), and how the controller sees it.
+"""The actual plant, Eq. (5), stepped by Pinocchio.
 
 A plant holds the state (q, v) of the *actual* arm and advances it over one
 control period with the torque held constant (zero-order hold), as on a real
@@ -13,21 +13,16 @@ the disturbance is evaluated at the RK4 stage times. It clamps torques to the
 effort limits and keeps count of how often and by how much, and it says when the
 state has diverged. Any other simulator is one more class with the same methods
 (:class:`hybridctl.protocol.Plant`).
-
-:class:`MeasurementModel` is the other side: what the controller measures of the
-plant's state (Gaussian noise, a delay of k periods).
 """
 
 from __future__ import annotations
 
-import collections
-
 import numpy as np
 import pinocchio as pin
 
-from ._validate import count, positive, state_shapes
-from .errors import ParameterError, ShapeError, SourceError
-from .models import RobotModel, as_robot_model
+from .._validate import count, positive, state_shapes
+from ..errors import ParameterError, ShapeError, SourceError
+from ..models import RobotModel, as_robot_model
 
 
 def torque_limits_of(robot: RobotModel, torque_limits=None) -> np.ndarray:
@@ -185,26 +180,4 @@ class PinocchioPlant:
         return f"PinocchioPlant({self.robot.name!r}, substeps={self.substeps})"
 
 
-class MeasurementModel:
-    """``measure(k, t, q, v)`` for :func:`~hybridctl.simulate`: Gaussian noise on q, v and a delay of k periods.
-
-    Noise on q is added in the tangent space (``pin.integrate``), so continuous joints stay valid.
-    """
-
-    def __init__(self, model, noise_q: float, noise_v: float, delay: int, seed: int):
-        self.model = getattr(model, "model", model)
-        self.noise_q, self.noise_v, self.delay = float(noise_q), float(noise_v), int(delay)
-        self.rng = np.random.default_rng(seed)
-        self.buffer = collections.deque(maxlen=self.delay + 1)
-
-    def __call__(self, k, t, q, v):
-        self.buffer.append((q.copy(), v.copy()))
-        qm, vm = self.buffer[0]
-        if self.noise_q:
-            qm = pin.integrate(self.model, qm, self.rng.normal(0.0, self.noise_q, self.model.nv))
-        if self.noise_v:
-            vm = vm + self.rng.normal(0.0, self.noise_v, self.model.nv)
-        return qm, vm
-
-
-__all__ = ["PinocchioPlant", "MeasurementModel", "torque_limits_of"]
+__all__ = ["PinocchioPlant", "torque_limits_of"]

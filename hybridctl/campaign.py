@@ -43,7 +43,6 @@ def run_one(task: dict) -> dict:
 
     from . import scenarios as sc
     from .presets import presets
-    from .simulate import simulate
 
     t0 = time.perf_counter()
     scen = sc.get(task["scenario"])
@@ -64,20 +63,12 @@ def run_one(task: dict) -> dict:
         from .perturb import perturb
 
         actual = perturb(nominal, load_geometry=False, **kw)
+        exp = _experiment(p, scen, actual, s, task)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            ctrl = p.controller(task["controller"], nominal, seed=task.get("net_seed", 0))
-        ref = p.reference(nominal)
-        dist0 = p.disturbance(nominal)
-        scale = scen.disturbance_scale
-        dist = dist0 if scale == 1.0 else (lambda t, d=dist0, k=scale: k * d(t))
-        q0, v0 = p.initial_state(nominal)
-        measure = None
-        if scen.noise_q or scen.noise_v or scen.delay:
-            measure = sc.MeasurementModel(actual.model, scen.noise_q, scen.noise_v, scen.delay, s["noise_seed"])
-        r = simulate(actual, ctrl, ref, T=task["duration"], q0=q0, v0=v0, disturbance=dist, dt=task["dt"],
-                     torque_limits=None if scen.torque_limits else False, on_divergence="return",
-                     measure=measure, progress=False, max_velocity=task.get("max_velocity", 1e3))
+            ctrl = exp.controller(task["controller"], seed=task.get("net_seed", 0))
+        r = exp.run(ctrl, on_divergence="return", progress=False, max_velocity=task.get("max_velocity", 1e3),
+                    meta={"sample": s["index"]})
         dt = task["dt"]
         sat = r.saturation["count"]
         rec.update({
@@ -98,6 +89,20 @@ def run_one(task: dict) -> dict:
         rec.update({"status": "error", "error": f"{type(exc).__name__}: {exc}", "diverged": False})
     rec["wall_time"] = time.perf_counter() - t0
     return rec
+
+
+def _experiment(preset, scen, actual, sample: dict, task: dict):
+    """The preset's experiment on this sample's plant, with the scenario's disturbance scale and sensors."""
+    from .plants import MeasurementModel
+
+    exp = preset.experiment(actual=actual, T=task["duration"], dt=task["dt"], torque_limits=scen.torque_limits)
+    changes = {}
+    if scen.disturbance_scale != 1.0:
+        changes["disturbance"] = lambda t, d=exp.disturbance, k=scen.disturbance_scale: k * d(t)
+    if scen.noise_q or scen.noise_v or scen.delay:
+        changes["measure"] = MeasurementModel(actual.model, scen.noise_q, scen.noise_v, scen.delay,
+                                              sample["noise_seed"])
+    return exp.replace(**changes) if changes else exp
 
 
 def rerun(record: dict, *, duration: float, dt: float = 1e-3):

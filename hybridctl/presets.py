@@ -128,8 +128,9 @@ class Preset:
         if self.paper:
             return paper_two_link()
         model = model or self.nominal()
-        amp, om = self._amplitudes(model)
-        return sum_of_sines(model, amp, om, q_home=self.home(model))
+        home = self.home(model)
+        amp, om = self._amplitudes(model, home)
+        return sum_of_sines(model, amp, om, q_home=home)
 
     def home(self, robot=None) -> np.ndarray:
         """The reference's centre: the SRDF posture, moved at least 10 % of the range inside each
@@ -152,10 +153,9 @@ class Preset:
                 q[i] = min(max(q[i], lo + pad), hi - pad)
         return q
 
-    def _amplitudes(self, robot):
+    def _amplitudes(self, robot, home):
         m = robot.model
         amp = np.full(robot.nv, self.max_amplitude)
-        home = self.home(robot)
         for jid in range(1, m.njoints):
             j = m.joints[jid]
             if j.nq == 1 and j.nv == 1:
@@ -170,17 +170,18 @@ class Preset:
             om = np.where(amp * om > vmax, vmax / np.maximum(amp, 1e-12), om)
         return amp, om
 
-    def disturbance(self, model=None):
-        """The default disturbance: τ_d = ±f·effort·e^{−t} (the paper's form, scaled per joint)."""
+    def disturbance(self, model=None, *, torque_scale=None):
+        """The default disturbance: τ_d = ±f·T_j·e^{−t} (the paper's form, scaled per joint by the torque scale)."""
         from .disturbances import Decaying, paper_two_link
 
         if self.paper:
             return paper_two_link()
         model = model or self.nominal()
         sign = np.where(np.arange(model.nv) % 2 == 0, 1.0, -1.0)
-        return Decaying(self.disturbance_fraction * self.torque_scale(model) * sign, tau=1.0)
+        scale = self.torque_scale(model) if torque_scale is None else torque_scale
+        return Decaying(self.disturbance_fraction * scale * sign, tau=1.0)
 
-    def torque_scale(self, model=None) -> np.ndarray:
+    def torque_scale(self, model=None, *, reference=None) -> np.ndarray:
         """T_j = max over the reference of |τ_j| by inverse dynamics of the nominal model [N·m], (nv,).
 
         What the reference needs; the hybrid controller's bounds are sized from it (a priori: it
@@ -189,13 +190,24 @@ class Preset:
         import pinocchio as pin
 
         model = model or self.nominal()
-        ref = self.reference(model)
+        ref = self.reference(model) if reference is None else reference
         m, d = model.model, model.create_data()
         T = np.zeros(model.nv)
         for t in np.arange(0.0, self.T + 1e-9, 0.05):
             q, v, a = ref(float(t))
             T = np.maximum(T, np.abs(pin.rnea(m, d, q, v, a)))
         return np.maximum(T, 0.02 * float(T.max()))
+
+    def controller_params(self, torque_scale=None) -> dict:
+        """Keywords each controller gets from this preset: ``{name: {...}}``, ``"*"`` for all (see Experiment)."""
+        from .controllers import ABLATIONS
+
+        hybrid = {"model_error": self.model_error, "switch": self.switch, "terms": self.terms}
+        if not self.paper and torque_scale is not None:
+            hybrid["torque_scale"] = torque_scale
+        ablation = {k: v for k, v in hybrid.items() if k != "terms"}
+        return {"*": {"Kp": self.Kp, "Kv": self.Kv}, "hybrid": hybrid,
+                **{name: ablation for name in ABLATIONS}}
 
     def controller(self, name: str = "hybrid", model=None, *, seed: int = 0, **overrides):
         """A controller for this preset by name: "ctc", "hybrid", "hybrid_paper" (two-link only),
@@ -204,12 +216,35 @@ class Preset:
 
         return make(name, model or self.nominal(), preset=self, seed=seed, **overrides)
 
-    def initial_state(self, model=None):
+    def initial_state(self, model=None, *, reference=None):
         """(q0, v0): on the reference (q_d(0), v_d(0)), or the paper's [2, 2] rad at rest."""
         if self.paper:
             return np.array([2.0, 2.0]), np.zeros(2)
-        q0, v0, _ = self.reference(model)(0.0)
+        ref = self.reference(model) if reference is None else reference
+        q0, v0, _ = ref(0.0)
         return q0, v0
+
+    def experiment(self, seed: int = 0, *, actual=None, load_geometry: bool = False, T: float | None = None,
+                   dt: float = 1e-3, torque_limits: bool | None = None, **perturbation):
+        """This preset's :class:`~hybridctl.experiment.Experiment`, each part computed once.
+
+        ``actual`` replaces the default perturbed arm (seeded by ``seed``; ``perturbation`` keywords
+        override the preset's, as in :meth:`actual`).
+        """
+        from .experiment import Experiment
+
+        nominal = self.nominal(load_geometry=load_geometry)
+        ref = self.reference(nominal)
+        scale = None if self.paper else self.torque_scale(nominal, reference=ref)
+        q0, v0 = self.initial_state(nominal, reference=ref)
+        if actual is None:
+            actual = self.actual(seed, load_geometry=load_geometry, **perturbation)
+        return Experiment(
+            name=self.name, nominal=nominal, actual=actual, reference=ref,
+            disturbance=self.disturbance(nominal, torque_scale=scale), q0=q0, v0=v0, torque_scale=scale,
+            controller_params=self.controller_params(scale), T=self.T if T is None else T, dt=dt,
+            torque_limits=self.torque_limits if torque_limits is None else torque_limits,
+            meta={"preset": self.name, "seed": seed})
 
 
 @lru_cache(maxsize=32)

@@ -53,12 +53,10 @@ class ReproduceError(HybridCtlError, ValueError):
 
 
 def _setup():
-    from .models import load_model
-    from .perturb import perturb
+    """The paper's experiment (Sect. 4): the two-link preset, its perturbed arm, reference, τ_d and q(0)."""
+    from .presets import presets
 
-    nominal = load_model("two_link")
-    actual = perturb(nominal, mass_scale=2.0, length_scale=1.2)
-    return nominal, actual
+    return presets["two_link"].experiment()
 
 
 def make_controller(case: str, nominal, seed: int = 0):
@@ -84,25 +82,21 @@ def make_controller(case: str, nominal, seed: int = 0):
 
 
 def run_case(case: str, T: float, seed: int = 0, models=None):
-    """Simulate one case for T seconds; returns (SimResult, controller)."""
-    from .disturbances import paper_two_link as dist_paper
-    from .simulate import simulate
-    from .trajectories import paper_two_link as ref_paper
+    """Simulate one case for T seconds; returns (SimResult, controller).
 
+    ``models`` is the experiment of :func:`_setup` (built once and shared by the cases), or None.
+    """
     if case not in CASES and case not in P_RULES:
         raise ReproduceError(f"unknown case {case!r}; valid cases are {list(CASES)}")
-    nominal, actual = models or _setup()
-    ref = ref_paper()
-    ctrl = make_controller(case, nominal, seed)
-    plant = nominal if case == "floor" else actual
-    dist = None if case == "floor" else dist_paper()
+    exp = models or _setup()
+    ctrl = make_controller(case, exp.nominal, seed)
+    if case == "floor":  # CTC on the exact model: the plant is the nominal arm, no disturbance
+        exp = exp.replace(actual=exp.nominal, disturbance=None)
     if case.endswith("_on_ref"):
-        q0, v0, _ = ref(0.0)
-    else:
-        q0, v0 = np.array(Q0), np.zeros(2)
+        q0, v0, _ = exp.reference(0.0)
+        exp = exp.replace(q0=q0, v0=v0)
     t0 = time.perf_counter()
-    r = simulate(plant, ctrl, ref, T=T, q0=q0, v0=v0, disturbance=dist, progress=False,
-                 meta={"case": case, "seed": seed})
+    r = exp.run(ctrl, T=T, progress=False, meta={"case": case, "seed": seed})
     r.meta["case_wall_time"] = time.perf_counter() - t0
     return r, ctrl
 
@@ -202,7 +196,7 @@ def reproduce(out, *, T: float = T_DEFAULT, horizons=HORIZONS, seeds: int = 10, 
             if case in seed_l2:
                 seed_l2[case].append(r.l2(t_end=T))
     wall = time.perf_counter() - t_all
-    nominal, _ = _setup()
+    nominal = _setup().nominal
 
     tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent if out.parent.exists() else None))
     try:

@@ -61,61 +61,64 @@ def custom_preset(urdf: str, *, gravity=None):
                   gravity=gravity, notes=f"custom URDF {urdf}")
 
 
-def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str | None = None,
-        perturb_spec: str | None = None, controller: str = "hybrid", duration: float | None = None,
-        seed: int = 0, out=None, dt: float = 1e-3, torque_limits: bool | None = None, viz=False,
-        log=print):
-    """Run one simulation; returns (SimResult, summary dict). Writes into ``out`` when given."""
+def _actual_arm(preset, nominal, actual_urdf, perturb_spec, load_geometry: bool):
+    """The plant asked for on the command line (None: the preset's default perturbed arm)."""
     from .models import check_same_joints, load_model
     from .perturb import perturb
-    from .plots import plot_tracking
-    from .presets import presets
-    from .simulate import simulate
-    from .trajectories import check_limits
 
-    if (robot is None) == (urdf is None):
-        raise ParameterError("give exactly one of --robot NAME or --urdf PATH")
-    preset = presets[robot] if robot else custom_preset(urdf)
-    if duration is None:
-        duration = preset.T
-    nominal = preset.nominal(load_geometry=bool(viz))
+    if actual_urdf and perturb_spec:
+        raise ParameterError("give at most one of --actual and --perturb")
     if actual_urdf:
         act = load_model(actual_urdf, lock_joints=preset.lock_joints, q_lock=nominal.q_lock,
-                         gravity=nominal.gravity, load_geometry=bool(viz))
+                         gravity=nominal.gravity, load_geometry=load_geometry)
         check_same_joints(nominal, act)
-    elif perturb_spec:
+        return act
+    if perturb_spec:
         kw = parse_perturb(perturb_spec)
         frame = kw.get("payload_frame")
         if frame and not nominal.model.existFrame(frame):
             names = sorted({f.name for f in nominal.model.frames})
             raise FrameNotFoundError(f"payload frame {frame!r} is not in the model; its frames are {names}")
-        act = perturb(nominal, load_geometry=bool(viz), **kw)
-    else:
-        act = preset.actual(seed, load_geometry=bool(viz))
-    ref = preset.reference(nominal)
+        return perturb(nominal, load_geometry=load_geometry, **kw)
+    return None
+
+
+def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str | None = None,
+        perturb_spec: str | None = None, controller: str = "hybrid", duration: float | None = None,
+        seed: int = 0, out=None, dt: float = 1e-3, torque_limits: bool | None = None, viz=False,
+        log=print):
+    """Run one simulation; returns (SimResult, summary dict). Writes into ``out`` when given."""
+    from .plots import plot_tracking
+    from .presets import presets
+    from .trajectories import check_limits
+
+    if (robot is None) == (urdf is None):
+        raise ParameterError("give exactly one of --robot NAME or --urdf PATH")
+    preset = presets[robot] if robot else custom_preset(urdf)
+    load_geometry = bool(viz)
+    nominal = preset.nominal(load_geometry=load_geometry)
+    act = _actual_arm(preset, nominal, actual_urdf, perturb_spec, load_geometry)
+    exp = preset.experiment(seed, actual=act, load_geometry=load_geometry, T=duration, dt=dt,
+                            torque_limits=torque_limits)
     if not preset.paper:
-        check_limits(ref, nominal, duration)  # before simulating: which joint, when
-    ctrl = preset.controller(controller, nominal, seed=seed)
-    q0, v0 = preset.initial_state(nominal)
-    limits = preset.torque_limits if torque_limits is None else torque_limits
+        check_limits(exp.reference, nominal, exp.T)  # before simulating: which joint, when
+    ctrl = exp.controller(controller, seed=seed)
     live = None
     if viz:  # True, or a dict of viewer options {port, open, speed}; the dict receives "live"
         from .viz import LiveViz, Viewer
 
         opts = viz if isinstance(viz, dict) else {}
-        viewer = Viewer(act, nominal, port=opts.get("port"), open=opts.get("open", False))  # prints its URL
-        live = LiveViz(viewer, speed=opts.get("speed", 1.0), reference=ref, T=duration)
+        viewer = Viewer(exp.actual, nominal, port=opts.get("port"), open=opts.get("open", False))  # prints its URL
+        live = LiveViz(viewer, speed=opts.get("speed", 1.0), reference=exp.reference, T=exp.T)
         if isinstance(viz, dict):
             viz["live"] = live
     t0 = time.perf_counter()
-    r = simulate(act, ctrl, ref, T=duration, q0=q0, v0=v0, disturbance=preset.disturbance(nominal), dt=dt,
-                 torque_limits=None if limits else False, on_divergence="return", viz=live,
-                 meta={"preset": preset.name, "controller_name": controller, "seed": seed,
-                       "preset_fields": {k: v for k, v in dataclasses.asdict(preset).items()}})
+    r = exp.run(ctrl, on_divergence="return", viz=live,
+                meta={"controller_name": controller, "preset_fields": dataclasses.asdict(preset)})
     wall = time.perf_counter() - t0
     summary = r.summary()
-    summary.update({"robot": preset.name, "controller": controller, "seed": seed, "duration": duration,
-                    "nominal_urdf": str(nominal.urdf_path), "actual_urdf": str(act.urdf_path),
+    summary.update({"robot": preset.name, "controller": controller, "seed": seed, "duration": exp.T,
+                    "nominal_urdf": str(nominal.urdf_path), "actual_urdf": str(exp.actual.urdf_path),
                     "wall_time": wall, "effort_limit": [None if not np.isfinite(x) else float(x)
                                                         for x in nominal.effort_limit]})
     if out is not None:

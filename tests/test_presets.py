@@ -33,15 +33,11 @@ def test_registry_lists_required_presets():
 def test_every_preset_runs_and_hybrid_beats_ctc(name):
     """Finite, bounded, torques within the effort limits, and the hybrid's L2 below CTC's on every joint."""
     p = presets[name]
-    nom = p.nominal()
-    act = p.actual(0)
-    ref, dist = p.reference(nom), p.disturbance(nom)
+    exp = p.experiment(0, T=10.0 if p.paper else 3.0)
+    nom = exp.nominal
     if not p.paper:
-        hc.trajectories.check_limits(ref, nom, p.T, margin=0.05)
-    q0, v0 = p.initial_state(nom)
-    T = 10.0 if p.paper else 3.0
-    res = {c: hc.simulate(act, p.controller(c, nom), ref, T=T, q0=q0, v0=v0, disturbance=dist,
-                          torque_limits=None if p.torque_limits else False) for c in ("ctc", "hybrid")}
+        hc.trajectories.check_limits(exp.reference, nom, p.T, margin=0.05)
+    res = {c: exp.run(exp.controller(c)) for c in ("ctc", "hybrid")}
     for r in res.values():
         assert not r.diverged and np.all(np.isfinite(r.q)) and np.all(np.isfinite(r.tau))
         assert np.abs(r.v).max() < 10 * max(1.0, np.abs(r.v_d).max())
@@ -153,3 +149,21 @@ def test_run_writes_outputs(tmp_path):
     s = json.loads((tmp_path / "summary.json").read_text())
     np.testing.assert_allclose(s["L2"], r.l2())
     assert main(["run", "--robot", "nope"]) == 2
+
+
+def test_experiment_builds_each_part_once(monkeypatch):
+    """One experiment builds the reference, the torque scale and the home posture once each (they were 4, 2, 8)."""
+    p = presets["ur5"]
+    p.nominal()  # cached; not what is counted
+    counts = {"reference": 0, "torque_scale": 0, "home": 0}
+    for name in counts:
+        orig = getattr(type(p), name)
+
+        def counted(self, *a, _orig=orig, _name=name, **kw):
+            counts[_name] += 1
+            return _orig(self, *a, **kw)
+
+        monkeypatch.setattr(type(p), name, counted)
+    exp = p.experiment(0)
+    exp.run(exp.controller("hybrid"), T=0.01)
+    assert counts == {"reference": 1, "torque_scale": 1, "home": 1}, counts

@@ -1,0 +1,105 @@
+"""One experiment, built once: nominal and actual arms, reference, disturbance, initial state, torque scale.
+
+Every closed-loop run needs the same handful of things, and they depend on each other: the
+reference is centred on the nominal arm's home posture and stays inside its limits; the torque
+scale is what that reference needs by inverse dynamics of the nominal model; the disturbance and
+the hybrid controller's bounds are sized from it; the initial state sits on the reference. An
+:class:`Experiment` computes each of them once, in that order, and hands them to whoever runs
+it (``hybridctl run``, ``sweep``, ``reproduce``, the tests), so nothing is rebuilt per use.
+
+>>> import hybridctl as hc
+>>> exp = hc.presets["two_link"].experiment()
+>>> exp.q0.tolist()
+[2.0, 2.0]
+>>> result = exp.run(exp.controller("ctc"), T=0.01)
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+import numpy as np
+
+from .controllers import make as make_controller
+from .models import RobotModel
+from .simulate import simulate
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """What a run needs, computed once (see the module docstring).
+
+    Attributes
+    ----------
+    name:
+        Where it came from (a preset name, or the robot's).
+    nominal, actual:
+        The controller's model and the plant's (any :class:`~hybridctl.protocol.Plant`, or a RobotModel).
+    reference:
+        ``ref(t) -> (q_d, v_d, a_d)``.
+    disturbance:
+        ``tau_d(t) -> (nv,)`` or None.
+    q0, v0:
+        Initial state, shapes (nq,), (nv,).
+    torque_scale:
+        T_j = max over the reference of |τ_j| on the nominal model [N·m], (nv,), or None where the
+        controllers' own defaults apply (the paper's arm).
+    controller_params:
+        Keyword arguments every controller of this experiment gets by name (gains, the hybrid's
+        model error, switching function, terms): ``{controller name: {keyword: value}}``, with
+        ``"*"`` for all.
+    T, dt:
+        Default horizon and control period [s].
+    torque_limits:
+        Clamp torques to the URDF effort limits.
+    measure:
+        Optional measurement model (``measure(k, t, q, v)``), e.g. sensor noise.
+    meta:
+        Recorded in every result's metadata.
+    """
+
+    name: str
+    nominal: RobotModel
+    actual: Any
+    reference: Any
+    disturbance: Any = None
+    q0: np.ndarray | None = None
+    v0: np.ndarray | None = None
+    torque_scale: np.ndarray | None = None
+    controller_params: dict = dataclasses.field(default_factory=dict)
+    T: float = 10.0
+    dt: float = 1e-3
+    torque_limits: bool = True
+    measure: Any = None
+    meta: dict = dataclasses.field(default_factory=dict)
+
+    def controller_kwargs(self, name: str) -> dict:
+        """The keywords controller ``name`` gets from this experiment (before user overrides)."""
+        kw = dict(self.controller_params.get("*", {}))
+        kw.update(self.controller_params.get(name, {}))
+        return kw
+
+    def controller(self, name: str, *, seed: int = 0, **overrides):
+        """Controller ``name`` of :data:`hybridctl.controllers.REGISTRY` for this experiment's nominal arm."""
+        kw = self.controller_kwargs(name)
+        kw.update(overrides)
+        return make_controller(name, self.nominal, seed=seed, **kw)
+
+    def replace(self, **changes) -> Experiment:
+        """A copy with some fields changed (e.g. ``actual=exp.nominal, disturbance=None`` for the floor)."""
+        return dataclasses.replace(self, **changes)
+
+    def run(self, controller, *, T: float | None = None, plant=None, **simulate_kw):
+        """Simulate ``controller`` on this experiment (``plant`` replaces ``actual`` for this run only)."""
+        kw = {"q0": self.q0, "v0": self.v0, "disturbance": self.disturbance, "dt": self.dt,
+              "measure": self.measure}
+        target = self.actual if plant is None else plant
+        if isinstance(target, RobotModel) or hasattr(target, "nq") and not hasattr(target, "step"):
+            kw["torque_limits"] = None if self.torque_limits else False
+        meta = {**self.meta, **simulate_kw.pop("meta", {})}
+        kw.update(simulate_kw)
+        return simulate(target, controller, self.reference, T=self.T if T is None else T, meta=meta, **kw)
+
+
+__all__ = ["Experiment"]

@@ -348,30 +348,4 @@ def _boxplots(records, controllers, path: Path) -> None:
     plt.close(fig)
 
 
-def add_sweep_arguments(p) -> None:
-    """Arguments of ``hybridctl sweep``."""
-    p.add_argument("--robot", required=True, help="preset name")
-    p.add_argument("--scenario", default="default", help="scenario name (default: <robot>/default)")
-    p.add_argument("--controllers", default="ctc,hybrid", help="comma-separated controller names")
-    p.add_argument("--samples", type=int, default=20)
-    p.add_argument("--duration", type=float, default=5.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--dt", type=float, default=1e-3)
-    p.add_argument("--backend", choices=("local", "ray"), default="local")
-    p.add_argument("--workers", type=int, default=None, help="processes / Ray CPUs (default: up to 2)")
-    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
-    p.add_argument("--out", required=True)
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--force", action="store_true", help="overwrite an existing output folder")
-    g.add_argument("--resume", action="store_true", help="continue an incomplete campaign in --out")
-
-
-def run_sweep(args) -> int:
-    """Entry of ``hybridctl sweep``."""
-    sweep(args.out, robot=args.robot, controllers=[c.strip() for c in args.controllers.split(",") if c.strip()],
-          samples=args.samples, duration=args.duration, seed=args.seed, scenario=args.scenario, backend=args.backend,
-          workers=args.workers, address=args.address, dt=args.dt, force=args.force, resume=args.resume)
-    return 0
-
-
-__all__ = ["sweep", "run_one", "rerun", "summarize", "CampaignError", "add_sweep_arguments", "run_sweep"]
+__all__ = ["sweep", "run_one", "rerun", "summarize", "CampaignError"]

@@ -1,4 +1,4 @@
-"""The ``hybridctl`` command line.
+"""The ``hybridctl`` command line: every parser and its thin wrapper over the library.
 
 Subcommands
 -----------
@@ -6,8 +6,14 @@ Subcommands
     The paper's two-link study: Table 1, Figs. 3–4, the H∞ bound (see :mod:`hybridctl.reproduce`).
 ``hybridctl run --robot NAME | --urdf NOMINAL [--actual ACTUAL | --perturb ...]``
     Simulate one preset or URDF with a controller and write run.npz, plot.png and summary.json.
+``hybridctl sweep --robot NAME --controllers A,B --samples N --out DIR``
+    A Monte Carlo campaign: every controller on the same sampled plants (local pool or Ray).
 ``hybridctl replay run.npz``
     Replay a saved result in meshcat (needs the ``viz`` extra).
+
+Each wrapper turns the parsed arguments into one library call (:func:`hybridctl.runner.run`,
+:func:`hybridctl.campaign.sweep`, :func:`hybridctl.reproduce.reproduce`, :func:`hybridctl.viz.replay`);
+the library functions take plain arguments and print through a ``log=`` callable.
 """
 
 from __future__ import annotations
@@ -15,7 +21,22 @@ from __future__ import annotations
 import argparse
 import sys
 
+from ._version import __version__
+from .controllers import NAMES as CONTROLLERS
 from .errors import HybridCtlError
+
+DEFAULT_VIEWER_PORT = 7000
+
+
+# -- reproduce --------------------------------------------------------------------------------------------
+def _add_reproduce(sub) -> None:
+    p = sub.add_parser("reproduce", help="reproduce the paper's two-link study (Table 1, Figs. 3-4, H-inf bound)")
+    p.add_argument("--out", default="results/paper", help="output folder (default: results/paper)")
+    p.add_argument("--duration", type=float, default=10.0, help="horizon T of Table 1 [s] (default 10)")
+    p.add_argument("--seeds", type=int, default=10, help="seeds of the network weights for the spread (default 10)")
+    p.add_argument("--cases", default="", help="comma-separated subset of cases (default: all)")
+    p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    p.set_defaults(func=_cmd_reproduce)
 
 
 def _cmd_reproduce(args) -> int:
@@ -26,42 +47,101 @@ def _cmd_reproduce(args) -> int:
     return 0
 
 
-def build_parser() -> argparse.ArgumentParser:
-    from . import __version__
+# -- run --------------------------------------------------------------------------------------------------
+def add_viz_arguments(parser) -> None:
+    """``--viz`` and its options (``hybridctl run``)."""
+    group = parser.add_argument_group("meshcat viewer")
+    group.add_argument("--viz", action="store_true", help="show the run live in meshcat (prints the URL)")
+    group.add_argument("--viz-speed", type=float, default=1.0, help="simulated s per wall s when shown (default 1)")
+    group.add_argument("--port", type=int, help=f"web port of the meshcat server (default {DEFAULT_VIEWER_PORT} or "
+                       "the next free one)")
+    group.add_argument("--open", action="store_true", help="open the page in the web browser")
+    group.add_argument("--no-wait", action="store_true", help="with --viz: exit at the end instead of serving on")
 
+
+def _add_run(sub) -> None:
+    p = sub.add_parser("run", help="simulate a preset or URDF with a controller")
+    g = p.add_mutually_exclusive_group(required=True)
+    g.add_argument("--robot", help="preset name (see hc.presets)")
+    g.add_argument("--urdf", help="nominal URDF path")
+    p.add_argument("--actual", help="actual (plant) URDF path, same joints as the nominal")
+    p.add_argument("--perturb", help="perturbation of the nominal: mass=1.2,length=1.0,payload=2.0@frame,"
+                                     "spread=0.2,com=0.01,seed=0")
+    p.add_argument("--controller", default="hybrid", choices=CONTROLLERS, help="controller (default hybrid)")
+    p.add_argument("--duration", type=float, default=None, help="horizon [s] (default: the preset's)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the perturbation and the network")
+    p.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
+    p.add_argument("--no-limits", action="store_true", help="do not clamp torques to the effort limits")
+    p.add_argument("--out", default=None, help="folder for run.npz, plot.png and summary.json")
+    add_viz_arguments(p)
+    p.set_defaults(func=_cmd_run)
+
+
+def _cmd_run(args) -> int:
+    from .runner import run
+
+    viz = {"port": args.port, "open": args.open, "speed": args.viz_speed} if args.viz else False
+    r, _ = run(robot=args.robot, urdf=args.urdf, actual_urdf=args.actual, perturb_spec=args.perturb,
+               controller=args.controller, duration=args.duration, seed=args.seed, out=args.out, dt=args.dt,
+               torque_limits=False if args.no_limits else None, viz=viz)
+    if viz and viz.get("live") is not None:
+        if args.no_wait:
+            viz["live"].viewer.close()
+        else:
+            from .viz import wait
+
+            wait(viz["live"].viewer)
+    return 1 if r.diverged else 0
+
+
+# -- sweep ------------------------------------------------------------------------------------------------
+def _add_sweep(sub) -> None:
+    p = sub.add_parser("sweep", help="Monte Carlo campaign: controllers on sampled plants (local or Ray)")
+    p.add_argument("--robot", required=True, help="preset name")
+    p.add_argument("--scenario", default="default", help="scenario name (default: <robot>/default)")
+    p.add_argument("--controllers", default="ctc,hybrid", help="comma-separated controller names")
+    p.add_argument("--samples", type=int, default=20)
+    p.add_argument("--duration", type=float, default=5.0)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--dt", type=float, default=1e-3)
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--workers", type=int, default=None, help="processes / Ray CPUs (default: up to 2)")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("--out", required=True)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--force", action="store_true", help="overwrite an existing output folder")
+    g.add_argument("--resume", action="store_true", help="continue an incomplete campaign in --out")
+    p.set_defaults(func=_cmd_sweep)
+
+
+def _cmd_sweep(args) -> int:
+    from .campaign import sweep
+
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    sweep(args.out, robot=args.robot, controllers=controllers, samples=args.samples, duration=args.duration,
+          seed=args.seed, scenario=args.scenario, backend=args.backend, workers=args.workers,
+          address=args.address, dt=args.dt, force=args.force, resume=args.resume)
+    return 0
+
+
+# -- replay -----------------------------------------------------------------------------------------------
+def _add_replay(sub) -> None:
+    try:
+        from .viz import add_replay_arguments, run_replay
+    except ImportError:  # the viewer's optional dependencies are checked when it runs, not here
+        return
+    p = sub.add_parser("replay", help="replay a saved run.npz in meshcat (needs hybridctl[viz])")
+    add_replay_arguments(p)
+    p.set_defaults(func=run_replay)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """The ``hybridctl`` parser with every subcommand."""
     parser = argparse.ArgumentParser(prog="hybridctl", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"hybridctl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-
-    p = sub.add_parser("reproduce", help="reproduce the paper's two-link study (Table 1, Figs. 3-4, H-inf bound)")
-    p.add_argument("--out", default="results/paper", help="output folder (default: results/paper)")
-    p.add_argument("--duration", type=float, default=10.0, help="horizon T of Table 1 [s] (default 10)")
-    p.add_argument("--seeds", type=int, default=10, help="seeds of the network weights for the spread (default 10)")
-    p.add_argument("--cases", default="", help="comma-separated subset of cases (default: all)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
-    p.set_defaults(func=_cmd_reproduce)
-
-    try:
-        from .runner import add_run_arguments, run_command
-
-        p = sub.add_parser("run", help="simulate a preset or URDF with a controller")
-        add_run_arguments(p)
-        p.set_defaults(func=run_command)
-    except ImportError:  # pragma: no cover - during development only
-        pass
-    from .campaign import add_sweep_arguments, run_sweep
-
-    p = sub.add_parser("sweep", help="Monte Carlo campaign: controllers on sampled plants (local or Ray)")
-    add_sweep_arguments(p)
-    p.set_defaults(func=run_sweep)
-    try:
-        from .viz import add_replay_arguments, run_replay
-
-        p = sub.add_parser("replay", help="replay a saved run.npz in meshcat (needs hybridctl[viz])")
-        add_replay_arguments(p)
-        p.set_defaults(func=run_replay)
-    except ImportError:  # pragma: no cover
-        pass
+    for add in (_add_reproduce, _add_run, _add_sweep, _add_replay):
+        add(sub)
     return parser
 
 
@@ -77,7 +157,12 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:  # `hybridctl ... | head`: the reader left; nothing to report
+        sys.stderr.close()
+        return 0
 
+
+__all__ = ["build_parser", "main", "add_viz_arguments"]
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -133,48 +133,6 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     return r, summary
 
 
-def add_run_arguments(p) -> None:
-    """Arguments of ``hybridctl run``."""
-    from .controllers import NAMES
-
-    g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--robot", help="preset name (see hc.presets)")
-    g.add_argument("--urdf", help="nominal URDF path")
-    p.add_argument("--actual", help="actual (plant) URDF path, same joints as the nominal")
-    p.add_argument("--perturb", help="perturbation of the nominal: mass=1.2,length=1.0,payload=2.0@frame,"
-                                     "spread=0.2,com=0.01,seed=0")
-    p.add_argument("--controller", default="hybrid", choices=NAMES, help="controller (default hybrid)")
-    p.add_argument("--duration", type=float, default=None, help="horizon [s] (default: the preset's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the perturbation and the network")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
-    p.add_argument("--no-limits", action="store_true", help="do not clamp torques to the effort limits")
-    p.add_argument("--out", default=None, help="folder for run.npz, plot.png and summary.json")
-    from .viz import add_viz_arguments
-
-    add_viz_arguments(p)
-
-
-def run_command(args) -> int:
-    """Entry of ``hybridctl run``."""
-    if args.actual and args.perturb:
-        raise ParameterError("give at most one of --actual and --perturb")
-    viz = {"port": args.port, "open": args.open, "speed": args.viz_speed} if args.viz else False
-    r, _ = run(robot=args.robot, urdf=args.urdf, actual_urdf=args.actual, perturb_spec=args.perturb,
-               controller=args.controller, duration=args.duration, seed=args.seed, out=args.out, dt=args.dt,
-               torque_limits=False if args.no_limits else None, viz=viz)
-    if viz and viz.get("live") is not None:
-        if args.no_wait:
-            viz["live"].viewer.close()
-        else:
-            from .viz import wait
-
-            wait(viz["live"].viewer)
-    return 1 if r.diverged else 0
-
-
-__all__ = ["run", "parse_perturb", "custom_preset", "add_run_arguments", "run_command"]
-
-
 def compare(robot: str, *, controllers=("ctc", "hybrid"), duration=None, seed: int = 0, out=None,
             viz: bool = False, log=print) -> dict:
     """Run several controllers on one preset's default actual arm and print per-joint L2 side by side."""
@@ -203,27 +161,4 @@ def compare(robot: str, *, controllers=("ctc", "hybrid"), duration=None, seed: i
     return results
 
 
-def example_main(robot: str, argv=None) -> int:
-    """The body of ``examples/arm_<robot>.py``: argparse, then :func:`compare`."""
-    import argparse
-
-    from .controllers import NAMES
-
-    p = argparse.ArgumentParser(description=f"CTC and the hybrid controller on the {robot} preset")
-    p.add_argument("--duration", type=float, default=None, help="horizon [s] (default: the preset's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the perturbation and the network")
-    p.add_argument("--controller", default=None, choices=NAMES,
-                   help="run only this controller (default: ctc and hybrid side by side)")
-    p.add_argument("--no-viz", action="store_true", help="do not open meshcat")
-    p.add_argument("--out", default=None, help="write run.npz, plot.png, summary.json per controller here")
-    args = p.parse_args(argv)
-    controllers = (args.controller,) if args.controller else ("ctc", "hybrid")
-    viz = not args.no_viz
-    if viz:
-        try:
-            import meshcat  # noqa: F401
-        except ImportError:
-            print("meshcat is not installed (pip install 'hybridctl[viz]'); running without the viewer")
-            viz = False
-    compare(robot, controllers=controllers, duration=args.duration, seed=args.seed, out=args.out, viz=viz)
-    return 0
+__all__ = ["run", "compare", "parse_perturb", "custom_preset"]

@@ -2,37 +2,48 @@
 
 from __future__ import annotations
 
+import importlib.util
 import subprocess
 import sys
 from pathlib import Path
 
 import pytest
 
-from hybridctl.runner import example_main
+import hybridctl as hc
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
-ROBOTS = ("two_link", "ur5", "panda", "talos_arm", "xarm7", "z1", "kinova")
 
 
-def test_every_robot_has_an_example_script():
-    """examples/arm_<robot>.py exists for every preset the issue names."""
-    for robot in ROBOTS:
-        assert (EXAMPLES / f"arm_{robot}.py").is_file(), robot
+def _arm_main():
+    spec = importlib.util.spec_from_file_location("example_arm", EXAMPLES / "arm.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module.main
 
 
-@pytest.mark.parametrize("robot", ROBOTS)
-def test_example_prints_ctc_and_hybrid_side_by_side(robot, capsys, tmp_path):
-    """Each example prints per-joint L2 for CTC and hybrid and writes the run files with --out."""
-    assert example_main(robot, ["--duration", "0.2", "--seed", "1", "--no-viz", "--out", str(tmp_path)]) == 0
+@pytest.mark.parametrize("robot", sorted(hc.presets))
+def test_arm_example_prints_ctc_and_hybrid_side_by_side(robot, capsys, tmp_path):
+    """examples/arm.py prints per-joint L2 for CTC and hybrid on every preset and writes the run files with --out."""
+    assert _arm_main()(["--robot", robot, "--duration", "0.2", "--seed", "1", "--no-viz", "--out",
+                        str(tmp_path)]) == 0
     out = capsys.readouterr().out
     assert "ctc L2 [rad]" in out and "hybrid L2 [rad]" in out
     for c in ("ctc", "hybrid"):
         assert (tmp_path / c / "run.npz").is_file() and (tmp_path / c / "summary.json").is_file()
 
 
-def test_example_script_runs_as_a_program():
-    """python examples/arm_ur5.py --duration 0.2 --seed 1 --no-viz exits 0 (as the README shows)."""
-    proc = subprocess.run([sys.executable, str(EXAMPLES / "arm_ur5.py"), "--duration", "0.2", "--seed", "1",
-                           "--no-viz"], capture_output=True, text=True, timeout=120)
+def test_arm_example_runs_as_a_program():
+    """python examples/arm.py --robot ur5 --duration 0.2 --seed 1 --no-viz exits 0 (as examples/README.md shows)."""
+    proc = subprocess.run([sys.executable, str(EXAMPLES / "arm.py"), "--robot", "ur5", "--duration", "0.2",
+                           "--seed", "1", "--no-viz"], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert "shoulder_lift_joint" in proc.stdout
+
+
+@pytest.mark.slow
+def test_tour_runs_top_to_bottom(tmp_path):
+    """examples/tour.py runs the paper's case for 10 s with both controllers and writes its figure."""
+    proc = subprocess.run([sys.executable, str(EXAMPLES / "tour.py")], cwd=tmp_path, capture_output=True,
+                          text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr
+    assert "hybrid: L2 =" in proc.stdout and (tmp_path / "tour.png").is_file()

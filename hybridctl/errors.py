@@ -21,6 +21,14 @@ class URDFError(HybridCtlError, ValueError):
     """A URDF file could not be parsed or does not describe a usable robot."""
 
 
+class SingularMassMatrixError(URDFError):
+    """The joint-space inertia M(q) is singular: some moving joint carries no mass (massless links)."""
+
+
+class UnsupportedJointError(URDFError):
+    """A joint hybridctl cannot drive as given (floating base, planar or mimic joint, zero axis)."""
+
+
 class ModelMismatchError(HybridCtlError, ValueError):
     """Two models (nominal and actual) do not have the same joints."""
 
@@ -35,6 +43,14 @@ class ShapeError(HybridCtlError, ValueError):
 
 class ParameterError(HybridCtlError, ValueError):
     """A scalar or matrix parameter is outside its valid range."""
+
+
+class InertiaError(URDFError, ParameterError):
+    """A moving link's mass or inertia is not a physical rigid body (NaN or negative mass, non-PSD inertia).
+
+    Both a :class:`URDFError` (the file is wrong) and a :class:`ParameterError` (a physical
+    parameter is out of range), as :func:`hybridctl.perturb` raised for such links before.
+    """
 
 
 class FrameNotFoundError(HybridCtlError, KeyError):
@@ -85,6 +101,10 @@ class ResultFileError(HybridCtlError, ValueError):
     """A file is not a hybridctl result, or does not match the given robot."""
 
 
+class OutputFileError(HybridCtlError, OSError):
+    """A file hybridctl writes (e.g. a perturbed URDF) could not be written; the message names the path."""
+
+
 class PortInUseError(HybridCtlError, OSError):
     """A TCP port asked for (e.g. the meshcat viewer's ``--port``) is already taken."""
 
@@ -93,10 +113,17 @@ class VizError(HybridCtlError, RuntimeError):
     """The meshcat server could not be started, exited, or stopped answering."""
 
 
+class ModelWarning(UserWarning):
+    """A robot model loads, but something in it was read in a way the user should know about."""
+
+
 __all__ = [
     "HybridCtlError",
     "ModelNotFoundError",
     "URDFError",
+    "InertiaError",
+    "SingularMassMatrixError",
+    "UnsupportedJointError",
     "ModelMismatchError",
     "UnknownKeywordError",
     "ShapeError",
@@ -108,6 +135,8 @@ __all__ = [
     "DivergenceError",
     "OptionalDependencyError",
     "ResultFileError",
+    "OutputFileError",
     "PortInUseError",
     "VizError",
+    "ModelWarning",
 ]

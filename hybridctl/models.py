@@ -13,21 +13,42 @@ gravity=g)`` sets it: a number is a magnitude along −z, a 3-vector is used as
 is. The paper's two-link arm (Sect. 4) uses g = 9.8, so load it with
 ``load_model("urdf/two_link.urdf", gravity=9.8)`` (or ``load_model("two_link")``,
 which bundles that setting). Perturbed models inherit the nominal's gravity.
+
+Validation
+----------
+:func:`load_model` checks the physics when it loads (see its Notes): masses and
+inertias of moving links, joint axes, floating / planar / mimic joints, and that
+M(q) of Eq. (5) is not singular at the home posture, so that a model that loads
+is one the controller of Eq. (11) can run. Every error names the link or joint.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import pinocchio as pin
 
-from .errors import ModelNotFoundError, ParameterError, ShapeError, URDFError
+from .errors import (
+    InertiaError,
+    ModelNotFoundError,
+    ModelWarning,
+    ParameterError,
+    ShapeError,
+    SingularMassMatrixError,
+    UnsupportedJointError,
+    URDFError,
+)
 
 #: Robots bundled with hybridctl (URDFs in the ``urdf/`` folder), with their default gravity [m/s²].
 BUNDLED = {"two_link": ("two_link.urdf", 9.8)}
+
+#: Accepted values of ``load_model(..., floating_base=...)``.
+FLOATING_BASE = ("error", "fix")
 
 
 def bundled_urdf_dir() -> Path:
@@ -130,6 +151,48 @@ class RobotModel:
         """A fresh ``pin.Data`` for this model (one per thread / per user of the model)."""
         return self.model.createData()
 
+    def mass_matrix(self, q, data: pin.Data | None = None) -> np.ndarray:
+        """The joint-space inertia M(q) of Eq. (5) / M0(q) of Eq. (7), symmetric, shape (nv, nv) [kg·m² or kg].
+
+        ``pinocchio.crba`` fills the upper triangle only; this mirrors it
+        (``triu(M) + triu(M, 1)ᵀ``) and returns a new array. ``model.armature``
+        (rotor inertia reflected through the gearbox) is on the diagonal.
+
+        Parameters
+        ----------
+        q:
+            Configuration, shape (nq,).
+        data:
+            A ``pin.Data`` of this model to compute in; default: a fresh one.
+        """
+        q = np.asarray(q, dtype=float)
+        if q.shape != (self.model.nq,):
+            raise ShapeError(f"q has shape {q.shape}, expected ({self.model.nq},)")
+        M = pin.crba(self.model, self.model.createData() if data is None else data, q)
+        return np.triu(M) + np.triu(M, 1).T
+
+    def joint_ranges(self) -> tuple[np.ndarray, np.ndarray]:
+        """Position range ``(lower, upper)`` of each degree of freedom, two arrays of shape (nv,).
+
+        A 1-dof joint with ``nq == nv == 1`` (revolute, prismatic) gives its
+        URDF limits; ``-inf, +inf`` where it has none: a non-finite limit, a
+        ``0/0`` range (how some URDFs write "unlimited"; :func:`load_model`
+        already stores it as ±inf), a continuous joint (``nq = 2``, its angle
+        is unbounded), and every dof of a multi-dof joint.
+        """
+        m = self.model
+        lower, upper = np.full(m.nv, -np.inf), np.full(m.nv, np.inf)
+        for jid in range(1, m.njoints):
+            j = m.joints[jid]
+            if j.nq != 1 or j.nv != 1:
+                continue
+            lo, hi = float(m.lowerPositionLimit[j.idx_q]), float(m.upperPositionLimit[j.idx_q])
+            if lo == 0.0 and hi == 0.0:
+                continue
+            lower[j.idx_v] = lo if np.isfinite(lo) else -np.inf
+            upper[j.idx_v] = hi if np.isfinite(hi) else np.inf
+        return lower, upper
+
     def has_continuous_joints(self) -> bool:
         """True when nq != nv (continuous joints are parametrised by cos/sin pairs)."""
         return self.model.nq != self.model.nv
@@ -160,6 +223,245 @@ def _gravity_vector(gravity) -> np.ndarray | None:
     return g
 
 
+# ------------------------------------------------------------------------------------------------
+# What the URDF says, read independently of Pinocchio (urdfdom drops what it cannot parse)
+# ------------------------------------------------------------------------------------------------
+#: Relative violation ``(λ3 − λ1 − λ2) / λ3`` of the triangle inequality tolerated with a warning.
+#: Vendor URDFs often miss it by a fraction of a percent (rounded CAD values); MuJoCo's
+#: ``balanceinertia`` accepts such bodies too. Larger violations are refused.
+TRIANGLE_TOL = 1e-2
+
+#: Relative tolerance of the symmetry / semidefiniteness checks (``tol · max|I_ij|``).
+_PSD_TOL = 1e-9
+
+_INERTIA_KEYS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
+
+#: Pinocchio's URDF joint types that :func:`load_model` refuses unless locked (or ``floating_base="fix"``).
+_FREE_TYPES = ("floating", "planar")
+
+
+@dataclasses.dataclass
+class _UrdfJoint:
+    name: str
+    type: str
+    parent: str
+    child: str
+    axis: str | None
+    lower: str | None
+    upper: str | None
+    mimic: str | None
+
+
+@dataclasses.dataclass
+class _UrdfFacts:
+    links: dict  # name -> <inertial> element or None
+    joints: list  # of _UrdfJoint
+
+    @property
+    def root(self) -> str:
+        children = {j.child for j in self.joints}
+        roots = [name for name in self.links if name not in children]
+        return roots[0] if roots else next(iter(self.links), "")
+
+    def static_links(self) -> set[str]:
+        """The root link and the links attached to it through fixed joints only: they never move."""
+        static, grew = {self.root}, True
+        while grew:
+            grew = False
+            for j in self.joints:
+                if j.type == "fixed" and j.parent in static and j.child not in static:
+                    static.add(j.child)
+                    grew = True
+        return static
+
+
+def _read_urdf_facts(path: Path) -> _UrdfFacts:
+    from lxml import etree
+
+    try:
+        root = etree.parse(str(path)).getroot()
+    except (etree.XMLSyntaxError, OSError) as exc:
+        raise URDFError(f"{str(path)!r} is not a readable XML file: {exc}") from exc
+    links = {lk.get("name"): lk.find("inertial") for lk in root.iterfind("link")}
+    joints = []
+    for j in root.iterfind("joint"):
+        parent, child, axis, limit, mimic = (j.find(t) for t in ("parent", "child", "axis", "limit", "mimic"))
+        joints.append(
+            _UrdfJoint(
+                name=j.get("name"),
+                type=j.get("type"),
+                parent=None if parent is None else parent.get("link"),
+                child=None if child is None else child.get("link"),
+                axis=None if axis is None else axis.get("xyz"),
+                lower=None if limit is None else limit.get("lower"),
+                upper=None if limit is None else limit.get("upper"),
+                mimic=None if mimic is None else mimic.get("joint"),
+            )
+        )
+    return _UrdfFacts(links=links, joints=joints)
+
+
+def _float(text) -> float:
+    try:
+        return float(text)
+    except (TypeError, ValueError):
+        return float("nan")
+
+
+def _inertial_values(inertial) -> tuple[float, np.ndarray] | None:
+    """(mass, 3×3 inertia) of an <inertial> element, NaN where unreadable; None if incomplete.
+
+    Incomplete means an element or attribute missing: urdfdom then drops the whole <inertial>.
+    """
+    mass, inertia = inertial.find("mass"), inertial.find("inertia")
+    if mass is None or inertia is None or "value" not in mass.attrib:
+        return None
+    if any(k not in inertia.attrib for k in _INERTIA_KEYS):
+        return None
+    ixx, ixy, ixz, iyy, iyz, izz = (_float(inertia.get(k, "nan")) for k in _INERTIA_KEYS)
+    return _float(mass.get("value")), np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def triangle_violation(inertia) -> float:
+    """Relative violation ``max(0, λ3 − λ1 − λ2) / λ3`` of a symmetric inertia's principal moments (0 when met)."""
+    lam = np.linalg.eigvalsh(0.5 * (np.asarray(inertia, dtype=float) + np.asarray(inertia, dtype=float).T))
+    if lam[2] <= 0.0:
+        return 0.0
+    return max(0.0, float(lam[2] - lam[0] - lam[1])) / float(lam[2])
+
+
+def _link_problem(name: str, inertial, where: str) -> str | None:
+    """Why a moving link's <inertial> is not a rigid body (None when it is, or when it is only slightly off)."""
+    values = _inertial_values(inertial)
+    if values is None:
+        return None  # an incomplete <inertial>: urdfdom drops it (the link is massless, checked through M)
+    m, inertia = values
+    if not np.isfinite(m) or m < 0:
+        return f"link {name!r} of {where} has mass {m!r}: a mass must be finite and >= 0"
+    if not np.all(np.isfinite(inertia)):
+        return f"link {name!r} of {where} has a non-finite inertia {inertia.tolist()}"
+    scale = float(np.abs(inertia).max())
+    if scale == 0.0:
+        return None  # a point mass
+    lam = np.linalg.eigvalsh(inertia)
+    if lam[0] < -_PSD_TOL * scale:
+        return (
+            f"link {name!r} of {where} has an inertia that is not positive semidefinite "
+            f"(principal moments {lam.tolist()} kg·m²)"
+        )
+    return None
+
+
+def _check_links(facts: _UrdfFacts, where: str, warn: bool) -> None:
+    """Refuse kinematic-only URDFs and unphysical moving links; warn on small triangle violations."""
+    if not any(inertial is not None for inertial in facts.links.values()):
+        raise InertiaError(
+            f"{where} has no <inertial> element on any link: it is a kinematic-only description, "
+            "and a controller needs masses and inertias (use the robot's dynamic URDF)"
+        )
+    static = facts.static_links()
+    for name, inertial in facts.links.items():
+        if inertial is None or name in static:
+            continue  # links that never move do not enter M, C or G
+        problem = _link_problem(name, inertial, where)
+        if problem is not None:
+            raise InertiaError(problem)
+        values = _inertial_values(inertial)
+        if values is None:
+            if warn:
+                warnings.warn(
+                    f"link {name!r} of {where} has an incomplete <inertial> (a <mass value> or <inertia> "
+                    "attribute missing); Pinocchio ignores it, so the link is loaded massless",
+                    ModelWarning,
+                    stacklevel=4,
+                )
+            continue
+        excess = triangle_violation(values[1])
+        if excess > TRIANGLE_TOL:
+            raise InertiaError(
+                f"link {name!r} of {where}: its principal moments violate the triangle inequality "
+                f"λ3 <= λ1 + λ2 by {excess:.2%} of λ3 (more than the {TRIANGLE_TOL:.0%} tolerated)"
+            )
+        if excess > _PSD_TOL and warn:
+            warnings.warn(
+                f"link {name!r} of {where}: its principal moments violate the triangle inequality by "
+                f"{excess:.3%} of λ3; loaded as is (within the {TRIANGLE_TOL:.0%} tolerated)",
+                ModelWarning,
+                stacklevel=4,
+            )
+
+
+def _check_joints(facts: _UrdfFacts, where: str, locked: set[str]) -> list[str]:
+    """Refuse zero axes and unlocked mimic followers; return the revolute joints with a 0/0 range."""
+    zero_range = []
+    for j in facts.joints:
+        if j.type in ("fixed", "floating", "planar") or j.name in locked:
+            continue
+        if j.axis is not None:
+            axis = np.array([_float(x) for x in j.axis.split()] or [np.nan])
+            if axis.shape != (3,) or not np.all(np.isfinite(axis)) or not np.linalg.norm(axis) > 0:
+                raise UnsupportedJointError(
+                    f"joint {j.name!r} of {where} has axis xyz={j.axis!r}: expected a non-zero 3-vector"
+                )
+        if j.mimic is not None:
+            raise UnsupportedJointError(
+                f"joint {j.name!r} of {where} mimics {j.mimic!r} (<mimic>); hybridctl drives every joint "
+                f"independently, so it refuses mimic joints: lock the follower (lock_joints=[{j.name!r}, ...]), "
+                "or remove the <mimic> element if the joint is really actuated on its own"
+            )
+        if j.type == "revolute" and _float(j.lower) == 0.0 and _float(j.upper) == 0.0:
+            zero_range.append(j.name)
+    return zero_range
+
+
+def _free_joints(facts: _UrdfFacts, locked: set[str]) -> list[str]:
+    return [j.name for j in facts.joints if j.type in _FREE_TYPES and j.name not in locked]
+
+
+# ------------------------------------------------------------------------------------------------
+# Checks on the built model
+# ------------------------------------------------------------------------------------------------
+def _subtree_links(model: pin.Model, jid: int) -> list[str]:
+    sub = set(model.subtrees[jid])
+    return [f.name for f in model.frames if f.type == pin.FrameType.BODY and f.parentJoint in sub]
+
+
+def _massless_links(model: pin.Model, facts: _UrdfFacts | None, jid: int) -> list[str]:
+    """Links moved by joint ``jid`` that carry no mass (no <inertial>, or mass 0)."""
+    names = _subtree_links(model, jid)
+    if facts is None:
+        return names
+    out = []
+    for name in names:
+        inertial = facts.links.get(name)
+        values = None if inertial is None else _inertial_values(inertial)
+        if values is None or values[0] == 0.0:
+            out.append(name)
+    return out
+
+
+def _check_mass_matrix(robot: RobotModel, facts: _UrdfFacts | None, where: str) -> None:
+    """Refuse a model whose M(q_home) is singular, naming the joints that carry no mass and their links."""
+    m = robot.model
+    M = robot.mass_matrix(robot.q_home)
+    lam, vec = np.linalg.eigh(M)
+    if np.all(np.isfinite(lam)) and lam[0] > 1e-12 * max(1.0, float(lam[-1])):
+        return
+    bad = []
+    for jid in range(1, m.njoints):
+        sub = m.subtrees[jid]
+        if sum(m.inertias[k].mass for k in sub) == 0.0:
+            bad.append(f"{m.names[jid]!r} (moves {_massless_links(m, facts, jid)}, all massless)")
+    if not bad:
+        dofs = np.flatnonzero(np.abs(vec[:, 0]) > 0.1)
+        bad = [f"{robot.dof_names[i]!r}" for i in dofs]
+    raise SingularMassMatrixError(
+        f"the joint-space inertia M(q) of {where} is singular at the home posture (smallest eigenvalue "
+        f"{lam[0]:.3g}, largest {lam[-1]:.3g}); the joints {', '.join(bad)} carry no mass or inertia. "
+        "Give those links an <inertial>, or lock the joints (lock_joints=...)"
+    )
+
+
 def erd_robot_names() -> list[str]:
     """Names of the robots example-robot-data can load."""
     from example_robot_data.robots_loader import ROBOTS
@@ -167,19 +469,31 @@ def erd_robot_names() -> list[str]:
     return sorted(ROBOTS)
 
 
-def _resolve_source(source) -> tuple[Path, tuple[str, ...], str, np.ndarray | None, float | None, str]:
-    """Return (urdf path, package dirs, name, srdf home q or None, default gravity or None, srdf path)."""
+class _Source(NamedTuple):
+    """Where a robot's description lives, and what its example-robot-data loader says about it."""
+
+    urdf: Path
+    package_dirs: tuple[str, ...]
+    name: str
+    gravity: float | None = None
+    srdf: str = ""  # "<srdf path>#<reference posture>", or ""
+    rotor_parameters: bool = False  # the SRDF's rotor inertia and gear ratio are part of the model
+    free_flyer: bool = False  # example-robot-data loads it with a free-flyer root joint
+
+
+def _resolve_source(source) -> _Source:
+    """Resolve a URDF path, a bundled name or an example-robot-data name."""
     text = str(source)
     path = Path(text).expanduser()
     looks_like_path = path.suffix.lower() in (".urdf", ".xml") or "/" in text or path.exists()
     if looks_like_path:
         if not path.is_file():
             raise ModelNotFoundError(f"URDF file not found: {str(path)!r} (resolved to {path.resolve()})")
-        return path.resolve(), (str(path.resolve().parent),), path.stem, None, None, ""
+        return _Source(path.resolve(), (str(path.resolve().parent),), path.stem)
     if text in BUNDLED:
         fname, g = BUNDLED[text]
         p = bundled_urdf_dir() / fname
-        return p, (str(p.parent),), text, None, g, ""
+        return _Source(p, (str(p.parent),), text, g)
     from example_robot_data.robots_loader import ROBOTS, getModelPath
 
     if text not in ROBOTS:
@@ -194,8 +508,9 @@ def _resolve_source(source) -> tuple[Path, tuple[str, ...], str, np.ndarray | No
     pkg = (str((model_path / "../..").resolve()),)
     srdf = ""
     if loader.srdf_filename:
-        srdf = str((model_path / loader.path / loader.srdf_subpath / loader.srdf_filename).resolve())
-    return urdf, pkg, text, None, None, f"{srdf}#{loader.ref_posture}" if srdf else ""
+        srdf_path = (model_path / loader.path / loader.srdf_subpath / loader.srdf_filename).resolve()
+        srdf = f"{srdf_path}#{loader.ref_posture}"
+    return _Source(urdf, pkg, text, None, srdf, bool(loader.has_rotor_parameters), bool(loader.free_flyer))
 
 
 def _home_from_srdf(model: pin.Model, srdf: str, posture: str) -> np.ndarray | None:
@@ -212,6 +527,98 @@ def _home_from_srdf(model: pin.Model, srdf: str, posture: str) -> np.ndarray | N
     return None
 
 
+def _build_full(urdf_path: Path, pkg: list[str], load_geometry: bool):
+    """(model, collision, visual) of the whole URDF; geometry that cannot be resolved is dropped."""
+    try:
+        if load_geometry:
+            return pin.buildModelsFromUrdf(str(urdf_path), pkg)
+        return pin.buildModelFromUrdf(str(urdf_path)), None, None
+    except (RuntimeError, ValueError) as exc:
+        if load_geometry:  # meshes that cannot be resolved should not prevent dynamics
+            try:
+                return pin.buildModelFromUrdf(str(urdf_path)), None, None
+            except (RuntimeError, ValueError) as exc2:
+                raise URDFError(f"could not build a model from {str(urdf_path)!r}: {exc2}") from exc2
+        raise URDFError(f"could not build a model from {str(urdf_path)!r}: {exc}") from exc
+
+
+def _apply_srdf(full: pin.Model, srdf: str, rotor_parameters: bool) -> np.ndarray:
+    """Home posture from the SRDF (``"<file>#<posture>"``); with ``rotor_parameters``, also the armature.
+
+    The armature is applied as example-robot-data's ``readParamsFromSrdf`` does:
+    ``armature = rotorInertia · rotorGearRatio²`` per degree of freedom.
+    """
+    srdf_file, _, posture = srdf.partition("#")
+    home = _home_from_srdf(full, srdf_file, posture or "half_sitting") if srdf_file else None
+    if srdf_file and rotor_parameters:
+        try:
+            pin.loadRotorParameters(full, srdf_file, False)
+        except (RuntimeError, ValueError, IndexError) as exc:
+            raise URDFError(f"could not read the rotor parameters of SRDF {srdf_file!r}: {exc}") from exc
+        rotor, ratio = np.asarray(full.rotorInertia).ravel(), np.asarray(full.rotorGearRatio).ravel()
+        full.armature = rotor * np.square(ratio)
+    return pin.neutral(full) if home is None else home
+
+
+def _reduce(full, geometry, lock_joints: tuple[str, ...], q_lock, home_full, where: str):
+    """Lock ``lock_joints`` at ``q_lock`` (default: the home posture): (model, geometry, q_lock, home)."""
+    unknown = [j for j in lock_joints if not full.existJointName(j)]
+    if unknown:
+        raise ModelNotFoundError(
+            f"cannot lock joints {unknown}: not in the model; its joints are {list(full.names)[1:]}"
+        )
+    q_lock = home_full.copy() if q_lock is None else np.asarray(q_lock, dtype=float)
+    if q_lock.shape != (full.nq,):
+        raise ShapeError(f"q_lock has shape {q_lock.shape}, expected ({full.nq},)")
+    ids = [full.getJointId(j) for j in lock_joints]
+    try:
+        if geometry is not None:
+            model, geometry = pin.buildReducedModel(full, list(geometry), ids, q_lock)
+        else:
+            model = pin.buildReducedModel(full, ids, q_lock)
+    except (RuntimeError, ValueError, IndexError) as exc:
+        raise URDFError(f"Pinocchio could not lock joints {list(lock_joints)} of {where}: {exc}") from exc
+    keep = [full.getJointId(j) for j in list(model.names)[1:]]
+    home = np.concatenate([home_full[full.idx_qs[j] : full.idx_qs[j] + full.nqs[j]] for j in keep])
+    return model, geometry, q_lock, home
+
+
+def _unlimit(model: pin.Model, joints: Sequence[str], where: str, warn: bool) -> None:
+    """Read a revolute joint's ``lower="0" upper="0"`` as unlimited (±inf), with a warning."""
+    names = [j for j in joints if model.existJointName(j)]
+    if not names:
+        return
+    lo, hi = np.array(model.lowerPositionLimit), np.array(model.upperPositionLimit)
+    for j in names:
+        i = model.joints[model.getJointId(j)].idx_q
+        lo[i], hi[i] = -np.inf, np.inf
+    model.lowerPositionLimit, model.upperPositionLimit = lo, hi
+    if warn:
+        warnings.warn(
+            f"joints {names} of {where} have the position range lower=0, upper=0: read as unlimited "
+            "(a zero range would hold the joint still; give real limits if the joint has them)",
+            ModelWarning,
+            stacklevel=3,
+        )
+
+
+def _free_joint_policy(facts: _UrdfFacts, lock_joints: tuple[str, ...], floating_base: str, where: str):
+    """The joints to lock on top of ``lock_joints``: floating and planar ones, when ``floating_base="fix"``."""
+    free = _free_joints(facts, set(lock_joints))
+    if not free:
+        return lock_joints
+    kinds = {j.name: j.type for j in facts.joints}
+    listed = ", ".join(f"{n!r} ({kinds[n]})" for n in free)
+    if floating_base != "fix":
+        raise UnsupportedJointError(
+            f"{where} has unactuated floating or planar joints {listed}; hybridctl drives every joint with a "
+            f"torque, so it refuses them: lock them (lock_joints={free!r}) or pass floating_base='fix'"
+        )
+    warnings.warn(f"floating_base='fix': locking the joints {listed} of {where} at the home posture",
+                  ModelWarning, stacklevel=3)
+    return lock_joints + tuple(free)
+
+
 def build_from_urdf(
     urdf_path: Path,
     *,
@@ -223,54 +630,40 @@ def build_from_urdf(
     load_geometry: bool = True,
     srdf: str = "",
     source: str = "",
+    floating_base: str = "error",
+    rotor_parameters: bool = False,
+    warn: bool = True,
 ) -> RobotModel:
-    """Build a :class:`RobotModel` from a URDF file (used by :func:`load_model` and :func:`perturb`)."""
+    """Build a :class:`RobotModel` from a URDF file (used by :func:`load_model` and :func:`perturb`).
+
+    The physics is validated first (see :func:`load_model`); ``warn=False`` silences the
+    :class:`~hybridctl.errors.ModelWarning` s (used when a model is rebuilt from a file already checked).
+    """
     urdf_path = Path(urdf_path)
+    where = repr(str(urdf_path))
+    if floating_base not in FLOATING_BASE:
+        raise ParameterError(f"floating_base must be one of {FLOATING_BASE}, got {floating_base!r}")
+    facts = _read_urdf_facts(urdf_path)
+    lock_joints = _free_joint_policy(facts, tuple(lock_joints), floating_base, where)
+    _check_links(facts, where, warn)
+    zero_range = _check_joints(facts, where, set(lock_joints))
     pkg = [str(p) for p in package_dirs]
-    try:
-        if load_geometry:
-            full, collision, visual = pin.buildModelsFromUrdf(str(urdf_path), pkg)
-        else:
-            full, collision, visual = pin.buildModelFromUrdf(str(urdf_path)), None, None
-    except (RuntimeError, ValueError) as exc:
-        if load_geometry:  # meshes that cannot be resolved should not prevent dynamics
-            try:
-                full, collision, visual = pin.buildModelFromUrdf(str(urdf_path)), None, None
-            except (RuntimeError, ValueError) as exc2:
-                raise URDFError(f"could not build a model from {str(urdf_path)!r}: {exc2}") from exc2
-        else:
-            raise URDFError(f"could not build a model from {str(urdf_path)!r}: {exc}") from exc
+    full, collision, visual = _build_full(urdf_path, pkg, load_geometry)
     if full.nv == 0:
-        raise URDFError(f"{str(urdf_path)!r} has no movable joints")
-    srdf_file, _, posture = srdf.partition("#")
-    home_full = _home_from_srdf(full, srdf_file, posture or "half_sitting") if srdf_file else None
-    if home_full is None:
-        home_full = pin.neutral(full)
-    lock_joints = tuple(lock_joints)
+        raise URDFError(f"{where} has no movable joints")
+    home_full = _apply_srdf(full, srdf, rotor_parameters)
     if lock_joints:
-        unknown = [j for j in lock_joints if not full.existJointName(j)]
-        if unknown:
-            raise ModelNotFoundError(
-                f"cannot lock joints {unknown}: not in the model; its joints are {list(full.names)[1:]}"
-            )
-        q_lock = home_full.copy() if q_lock is None else np.asarray(q_lock, dtype=float)
-        if q_lock.shape != (full.nq,):
-            raise ShapeError(f"q_lock has shape {q_lock.shape}, expected ({full.nq},)")
-        ids = [full.getJointId(j) for j in lock_joints]
-        if load_geometry and visual is not None:
-            model, (collision, visual) = pin.buildReducedModel(full, [collision, visual], ids, q_lock)
-        else:
-            model = pin.buildReducedModel(full, ids, q_lock)
-        keep = [full.getJointId(j) for j in list(model.names)[1:]]
-        home = np.concatenate(
-            [home_full[full.idx_qs[j] : full.idx_qs[j] + full.nqs[j]] for j in keep]
-        )
+        geometry = (collision, visual) if load_geometry and visual is not None else None
+        model, geometry, q_lock, home = _reduce(full, geometry, lock_joints, q_lock, home_full, where)
+        if geometry is not None:
+            collision, visual = geometry
     else:
         model, q_lock, home = full, None, home_full
+    _unlimit(model, zero_range, where, warn)
     g = _gravity_vector(gravity)
     if g is not None:
         model.gravity.linear = g
-    return RobotModel(
+    robot = RobotModel(
         model=model,
         name=name or urdf_path.stem,
         urdf_path=urdf_path.resolve(),
@@ -282,6 +675,8 @@ def build_from_urdf(
         q_home=home,
         source=source or str(urdf_path),
     )
+    _check_mass_matrix(robot, facts, where)
+    return robot
 
 
 def load_model(
@@ -291,8 +686,9 @@ def load_model(
     q_lock=None,
     gravity=None,
     load_geometry: bool = True,
+    floating_base: str = "error",
 ) -> RobotModel:
-    """Load a robot model from a URDF path or a robot name.
+    """Load a robot model from a URDF path or a robot name, and check that its physics is usable.
 
     Parameters
     ----------
@@ -310,28 +706,70 @@ def load_model(
         9.81 m/s² along −z, except for bundled robots (``"two_link"``: 9.8).
     load_geometry:
         Also load visual and collision geometry (needed for meshcat only).
+    floating_base:
+        ``"error"`` (default): refuse a robot with a floating base (an
+        example-robot-data robot loaded with a free-flyer root) and any
+        ``floating`` or ``planar`` URDF joint that is not in ``lock_joints``:
+        hybridctl drives every degree of freedom with a torque, and those are not
+        actuated. ``"fix"``: bolt the base to the world and lock such joints at
+        the home posture, with a :class:`~hybridctl.errors.ModelWarning`.
+
+    Notes
+    -----
+    What loading checks, always with the link or joint name in the message
+    (links that never move, the root and those fixed to it, are not checked:
+    they do not enter M, C or G):
+
+    * at least one ``<inertial>`` (a kinematic-only URDF is refused);
+    * each moving link: a finite mass ≥ 0 and a finite positive semidefinite
+      inertia (:class:`~hybridctl.errors.InertiaError`); principal moments that
+      miss the triangle inequality by at most :data:`TRIANGLE_TOL` of λ3 load
+      with a warning (rounded vendor values), more is refused;
+    * joint axes are non-zero 3-vectors, and ``<mimic>`` followers are locked
+      (:class:`~hybridctl.errors.UnsupportedJointError`);
+    * M(q_home) is not singular (:class:`~hybridctl.errors.SingularMassMatrixError`
+      names the joints that carry no mass and their massless links).
+
+    A revolute joint with ``lower="0" upper="0"`` is read as unlimited (±inf),
+    with a warning. For example-robot-data robots whose loader has rotor
+    parameters (the Talos family), the SRDF's armature
+    ``rotorInertia · rotorGearRatio²`` is applied to ``model.armature``, as
+    ``example_robot_data.load`` does.
 
     Raises
     ------
     ModelNotFoundError
         The path does not exist, or the name is not a known robot (the message lists them).
     URDFError
-        The file is not a URDF Pinocchio can build a model from.
+        The file is not a URDF Pinocchio can build a model from, or Pinocchio refuses an
+        operation on it (e.g. locking joints). Its subclasses :class:`~hybridctl.errors.InertiaError`,
+        :class:`~hybridctl.errors.SingularMassMatrixError` and
+        :class:`~hybridctl.errors.UnsupportedJointError` name what is wrong.
     """
-    urdf, pkg, name, _, default_g, srdf = _resolve_source(source)
-    if gravity is None:
-        gravity = default_g
-    # Parse once with Pinocchio first so a malformed file gives URDFError, not a C++ trace.
+    src = _resolve_source(source)
+    if floating_base not in FLOATING_BASE:
+        raise ParameterError(f"floating_base must be one of {FLOATING_BASE}, got {floating_base!r}")
+    if src.free_flyer:
+        if floating_base != "fix":
+            raise UnsupportedJointError(
+                f"robot {src.name!r} has a floating base (example-robot-data loads it with a free-flyer "
+                "root joint); hybridctl controls fixed-base robots: pass floating_base='fix' to bolt its "
+                "base to the world"
+            )
+        warnings.warn(f"floating_base='fix': robot {src.name!r} has a floating base; it is bolted to the world",
+                      ModelWarning, stacklevel=2)
     return build_from_urdf(
-        urdf,
-        package_dirs=pkg,
-        name=name,
+        src.urdf,
+        package_dirs=src.package_dirs,
+        name=src.name,
         lock_joints=lock_joints,
         q_lock=q_lock,
-        gravity=gravity,
+        gravity=src.gravity if gravity is None else gravity,
         load_geometry=load_geometry,
-        srdf=srdf,
+        srdf=src.srdf,
         source=str(source),
+        floating_base=floating_base,
+        rotor_parameters=src.rotor_parameters,
     )
 
 
@@ -359,4 +797,14 @@ def check_same_joints(nominal: RobotModel, actual: RobotModel) -> None:
         )
 
 
-__all__ = ["RobotModel", "load_model", "as_robot_model", "check_same_joints", "erd_robot_names"]
+__all__ = [
+    "RobotModel",
+    "load_model",
+    "build_from_urdf",
+    "as_robot_model",
+    "check_same_joints",
+    "erd_robot_names",
+    "triangle_violation",
+    "TRIANGLE_TOL",
+    "FLOATING_BASE",
+]

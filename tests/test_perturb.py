@@ -13,7 +13,14 @@ import pytest
 import yourdfpy
 from lxml import etree
 
-from hybridctl.errors import FrameNotFoundError, HybridCtlError, ModelMismatchError, ParameterError, URDFError
+from hybridctl.errors import (
+    FrameNotFoundError,
+    HybridCtlError,
+    ModelMismatchError,
+    ParameterError,
+    UnsupportedJointError,
+    URDFError,
+)
 from hybridctl.models import load_model
 from hybridctl.perturb import cache_dir, inertia_is_physical, perturb
 
@@ -283,8 +290,11 @@ def test_joint_elements_survive(tmp_path):
     assert "<mimic" in text
     src = tmp_path / "mimic.urdf"
     src.write_text(text)
-    nominal = load_model(str(src), load_geometry=False)
+    with pytest.raises(UnsupportedJointError, match="'joint2' .* mimics 'joint1'"):
+        load_model(str(src), load_geometry=False)  # a mimic follower must be locked (issue 10)
+    nominal = load_model(str(src), lock_joints=["joint2"], load_geometry=False)
     actual = perturb(nominal, mass_scale=2.0, out_dir=tmp_path)
+    assert actual.locked_joints == ("joint2",)
     joint2 = etree.parse(str(actual.urdf_path)).getroot().find("joint[@name='joint2']")
     assert joint2.find("mimic").attrib == {"joint": "joint1", "multiplier": "2.0", "offset": "0.1"}
     assert joint2.find("safety_controller").attrib == {
@@ -292,9 +302,9 @@ def test_joint_elements_survive(tmp_path):
         "soft_lower_limit": "-2.0",
         "soft_upper_limit": "2.0",
     }
+    assert {k: float(v) for k, v in joint2.find("dynamics").attrib.items()} == {"damping": 0.5, "friction": 0.25}
     np.testing.assert_array_equal(actual.model.damping, nominal.model.damping)
     np.testing.assert_array_equal(actual.model.friction, nominal.model.friction)
-    assert actual.model.damping[1] == 0.5
 
 
 def test_file_naming_and_cache(two_link, tmp_path):

@@ -63,9 +63,16 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
-from ._validate import as_vector, positive
-from .errors import FrameNotFoundError, ModelMismatchError, ModelNotFoundError, ParameterError, URDFError
-from .models import RobotModel, as_robot_model, build_from_urdf, check_same_joints
+from ._validate import as_vector, positive, reject_unknown
+from .errors import (
+    FrameNotFoundError,
+    ModelMismatchError,
+    ModelNotFoundError,
+    OutputFileError,
+    ParameterError,
+    URDFError,
+)
+from .models import TRIANGLE_TOL, RobotModel, as_robot_model, build_from_urdf, check_same_joints
 
 #: Bumped whenever the writer changes what it writes, so cached files from an older version are not reused.
 _FORMAT = "hybridctl.perturb/1"
@@ -94,8 +101,12 @@ _KEYWORDS = (
 # ------------------------------------------------------------------------------------------------
 # Physical validity of a rigid body's inertia
 # ------------------------------------------------------------------------------------------------
-def _inertia_problem(mass, inertia, tol: float = INERTIA_TOL) -> str | None:
-    """Return why ``(mass, inertia)`` is not a physical rigid body, or None when it is."""
+def _inertia_problem(mass, inertia, tol: float = INERTIA_TOL, triangle_tol: float | None = None) -> str | None:
+    """Return why ``(mass, inertia)`` is not a physical rigid body, or None when it is.
+
+    ``triangle_tol`` (default ``tol``) is the relative violation of the triangle inequality
+    tolerated, as a fraction of the largest principal moment (see ``models.TRIANGLE_TOL``).
+    """
     try:
         m = float(mass)
     except (TypeError, ValueError):
@@ -116,7 +127,8 @@ def _inertia_problem(mass, inertia, tol: float = INERTIA_TOL) -> str | None:
     lam = np.linalg.eigvalsh(0.5 * (arr + arr.T))  # ascending
     if lam[0] < -atol:
         return f"inertia is not positive semidefinite (principal moments {lam.tolist()})"
-    if lam[2] > lam[0] + lam[1] + atol:
+    t_tol = tol if triangle_tol is None else triangle_tol
+    if lam[2] > lam[0] + lam[1] + max(atol, t_tol * lam[2]):
         return (
             f"principal moments {lam.tolist()} violate the triangle inequality "
             f"({lam[2]:.6g} > {lam[0]:.6g} + {lam[1]:.6g})"
@@ -264,17 +276,31 @@ def _writer_class():
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file, so readers never see half a file."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    """Write ``data`` to ``path`` through a temporary file in the same folder, then ``os.replace``.
+
+    Readers never see half a file. An OSError becomes :class:`~hybridctl.errors.OutputFileError`
+    naming ``path``.
+    """
+    tmp = None
     try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
         with os.fdopen(fd, "wb") as fh:
             fh.write(data)
         os.replace(tmp, path)
+    except OSError as exc:
+        _discard(tmp)
+        raise OutputFileError(
+            exc.errno, f"could not write the perturbed URDF {str(path)!r}: {exc.strerror or exc}", str(path)
+        ) from exc
     except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
+        _discard(tmp)
         raise
+
+
+def _discard(tmp) -> None:
+    if tmp is not None and os.path.exists(tmp):
+        os.unlink(tmp)
 
 
 # ------------------------------------------------------------------------------------------------
@@ -471,12 +497,16 @@ def perturb(
 
     Raises
     ------
-    TypeError
-        An unknown keyword argument.
+    UnknownKeywordError
+        An unknown keyword argument (also a ``TypeError``).
     ParameterError
         A bad factor (non-finite, ≤ 0), an unknown link, a payload without a
-        frame, a nominal without a URDF, or a resulting link that is not
-        physical (see :func:`inertia_is_physical`).
+        frame, a nominal without a URDF, or a resulting moving link that is not
+        physical (see :func:`inertia_is_physical`; the triangle inequality with the
+        tolerance ``models.TRIANGLE_TOL`` that loading allows). Links that never move
+        (the root and links fixed to it) are not checked: they do not enter M, C or G.
+    OutputFileError
+        The URDF cannot be written (also an ``OSError``; the message names the path).
     FrameNotFoundError
         ``payload_frame`` is not a link or joint of the URDF.
     URDFError
@@ -493,11 +523,83 @@ def perturb(
     >>> nominal = hc.load_model("two_link")  # doctest: +SKIP
     >>> actual = hc.perturb(nominal, mass_scale=2.0, length_scale=1.2)  # doctest: +SKIP
     """
-    if unknown:
-        raise TypeError(
-            f"perturb() got unexpected keyword arguments {sorted(unknown)}; "
-            f"valid keywords are {list(_KEYWORDS)}"
+    reject_unknown("perturb()", unknown, _KEYWORDS)
+    nominal, src, src_bytes, robot = _read_nominal(nominal)
+    links = [link.name for link in robot.links]
+    joints = {j.name: j for j in robot.joints}
+    static = _static_links(robot)
+
+    # -- parameters -------------------------------------------------------------------------------
+    factors = _link_factors(links, mass_scale, length_scale, inertia_scale, com_shift, mass_spread, com_spread, seed)
+    m_pay = positive(payload, "payload", allow_zero=True)
+    frame_link = None
+    if payload_frame is not None:
+        frame_link = _resolve_payload_frame(payload_frame, links, joints)
+    if m_pay > 0 and frame_link is None:
+        raise ParameterError(
+            f"payload={m_pay} kg needs payload_frame=<link or joint name> to attach it to; "
+            f"the links are {links}"
         )
+    p_com = as_vector(payload_com, 3, "payload_com")
+    r_pay = positive(payload_radius, "payload_radius", allow_zero=True)
+    geometry = nominal.visual_model is not None if load_geometry is None else bool(load_geometry)
+
+    # -- apply, link by link; payload; validate ---------------------------------------------------
+    per_link = _scaled_links(robot, factors, static, src)
+    payload_record = None
+    if m_pay > 0:
+        payload_record = _add_payload(robot, m_pay, r_pay, p_com, payload_frame, frame_link, links, joints)
+    _validate_result(robot, per_link, static)
+
+    # -- record, name, write ----------------------------------------------------------------------
+    inputs = {
+        "mass_scale": mass_scale,
+        "length_scale": length_scale,
+        "inertia_scale": inertia_scale,
+        "com_shift": com_shift,
+        "payload": payload,
+        "payload_frame": payload_frame,
+        "payload_com": payload_com,
+        "payload_radius": payload_radius,
+        "mass_spread": mass_spread,
+        "com_spread": com_spread,
+        "seed": seed,
+    }
+    record = _record(nominal, src, src_bytes, inputs, factors["seed"], per_link, payload_record)
+    model_name = name if name is not None else f"{nominal.name}-perturbed"
+    if not isinstance(model_name, str) or not model_name:
+        raise ParameterError(f"name must be a non-empty string, got {name!r}")
+    folder = Path(out_dir).expanduser() if out_dir is not None else cache_dir()
+    path = (folder / f"{_safe_name(model_name)}-{record['hash']}.urdf").resolve()
+    _write_urdf(robot, path, src, record["hash"])
+    record["urdf_path"] = str(path)
+
+    # -- build ------------------------------------------------------------------------------------
+    actual = build_from_urdf(
+        path,
+        package_dirs=nominal.package_dirs,
+        name=model_name,
+        lock_joints=nominal.locked_joints,
+        q_lock=nominal.q_lock,
+        gravity=np.array(nominal.model.gravity.linear),
+        load_geometry=geometry,
+        source=f"perturb({nominal.source or nominal.name!r}, nominal URDF {str(src)!r})",
+        warn=False,
+    )
+    actual.q_home = np.array(nominal.q_home, dtype=float).copy()
+    actual.perturbation = record
+    check_same_joints(nominal, actual)
+    # Rotor inertia reflected through the gearbox is a property of the drives, not of the links:
+    # it comes from the nominal's SRDF and is not in the written URDF.
+    actual.model.armature = np.array(nominal.model.armature, dtype=float)
+    return actual
+
+
+# ------------------------------------------------------------------------------------------------
+# The steps of perturb(), in order
+# ------------------------------------------------------------------------------------------------
+def _read_nominal(nominal):
+    """(nominal RobotModel, URDF path, its bytes, yourdfpy robot), refusing what perturb cannot rewrite."""
     if isinstance(nominal, pin.Model) or (isinstance(nominal, RobotModel) and nominal.urdf_path is None):
         what = "a bare pinocchio.Model" if isinstance(nominal, pin.Model) else f"model {nominal.name!r}"
         raise ParameterError(
@@ -510,12 +612,14 @@ def perturb(
         raise ModelNotFoundError(f"the nominal's URDF {str(src)!r} does not exist any more")
     src_bytes = src.read_bytes()
     _check_inertials(src)
-    urdf = _load_urdf(src)
-    robot = urdf.robot
-    links = [link.name for link in robot.links]
-    joints = {j.name: j for j in robot.joints}
+    robot = _load_urdf(src).robot
     # perturb works from the file: refuse a nominal whose in-memory model no longer matches it.
-    m_file = sum(float(lk.inertial.mass or 0.0) for lk in robot.links if lk.inertial is not None)
+    # (A mass urdfdom cannot read, e.g. "nan" on a link that never moves, is dropped by Pinocchio.)
+    m_file = sum(
+        float(lk.inertial.mass)
+        for lk in robot.links
+        if lk.inertial is not None and lk.inertial.mass is not None and np.isfinite(float(lk.inertial.mass))
+    )
     m_model = sum(nominal.model.inertias[i].mass for i in range(nominal.model.njoints))
     if not abs(m_file - m_model) <= 1e-9 * max(1.0, m_file):
         raise ModelMismatchError(
@@ -523,11 +627,29 @@ def perturb(
             f"({str(src)!r}); perturb rewrites the URDF, so a model modified after loading cannot be "
             "perturbed: write the modified parameters into a URDF and load that"
         )
+    return nominal, src, src_bytes, robot
 
-    # -- parameters -------------------------------------------------------------------------------
-    s_mass = _per_link_factor(mass_scale, links, "mass_scale")
-    s_len = _per_link_factor(length_scale, links, "length_scale")
-    s_inertia = _per_link_factor(inertia_scale, links, "inertia_scale")
+
+def _static_links(robot) -> set[str]:
+    """The root link and the links fixed to it (through fixed joints only): they never move.
+
+    Their inertia does not enter M, C or G, so a placeholder there (vendor URDFs put tiny
+    non-physical ones on sensors and antennas of the base) never blocks :func:`perturb`.
+    """
+    children = {j.child for j in robot.joints}
+    static = {lk.name for lk in robot.links if lk.name not in children}
+    grew = True
+    while grew:
+        grew = False
+        for j in robot.joints:
+            if j.type == "fixed" and j.parent in static and j.child not in static:
+                static.add(j.child)
+                grew = True
+    return static
+
+
+def _link_factors(links, mass_scale, length_scale, inertia_scale, com_shift, mass_spread, com_spread, seed) -> dict:
+    """The per-link factors and shifts, with the random draws (see :func:`perturb`'s ``seed``)."""
     shifts = {}
     if com_shift is not None:
         if not isinstance(com_shift, Mapping):
@@ -548,59 +670,37 @@ def perturb(
         spread_c = rng.uniform(-rho_c, rho_c, size=(n, 3))
     else:
         spread_m, spread_c = np.ones(n), np.zeros((n, 3))
+    return {
+        "mass": _per_link_factor(mass_scale, links, "mass_scale"),
+        "length": _per_link_factor(length_scale, links, "length_scale"),
+        "inertia": _per_link_factor(inertia_scale, links, "inertia_scale"),
+        "shifts": shifts,
+        "spread_m": spread_m,
+        "spread_c": spread_c,
+        "seed": seed_used,
+    }
 
-    m_pay = positive(payload, "payload", allow_zero=True)
-    frame_link = None
-    if payload_frame is not None:
-        frame_link = _resolve_payload_frame(payload_frame, links, joints)
-    if m_pay > 0 and frame_link is None:
-        raise ParameterError(
-            f"payload={m_pay} kg needs payload_frame=<link or joint name> to attach it to; "
-            f"the links are {links}"
-        )
-    p_com = as_vector(payload_com, 3, "payload_com")
-    r_pay = positive(payload_radius, "payload_radius", allow_zero=True)
-    geometry = nominal.visual_model is not None if load_geometry is None else bool(load_geometry)
 
-    # -- apply, link by link ----------------------------------------------------------------------
+def _scaled_links(robot, factors: dict, static: set[str], src: Path) -> dict:
+    """Scale every link in place (mass, CoM, inertia, geometry) and every joint origin; the per-link record."""
     urdf_dir = src.parent
     per_link = {}
     for i, link in enumerate(robot.links):
         ln = link.name
-        sl = s_len[ln]
-        sm = s_mass[ln] * float(spread_m[i])
-        rot = sm * sl**2 * s_inertia[ln]
-        shift = shifts.get(ln, np.zeros(3)) + spread_c[i]
+        sl = factors["length"][ln]
+        sm = factors["mass"][ln] * float(factors["spread_m"][i])
+        rot = sm * sl**2 * factors["inertia"][ln]
+        shift = factors["shifts"].get(ln, np.zeros(3)) + factors["spread_c"][i]
         entry = {
             "length_factor": sl,
-            "mass_scale": s_mass[ln],
-            "mass_spread_factor": float(spread_m[i]),
+            "mass_scale": factors["mass"][ln],
+            "mass_spread_factor": float(factors["spread_m"][i]),
             "mass_factor": sm,
-            "inertia_scale": s_inertia[ln],
+            "inertia_scale": factors["inertia"][ln],
             "inertia_factor": rot,
         }
-        inertial = link.inertial
-        if inertial is not None:
-            m0 = float(inertial.mass) if inertial.mass is not None else 0.0
-            if inertial.inertia is not None:
-                problem = _inertia_problem(m0, inertial.inertia)
-                if problem is not None:
-                    raise ParameterError(
-                        f"link {ln!r} is not physical in the nominal URDF {str(src)!r}: {problem}"
-                    )
-            origin = np.eye(4) if inertial.origin is None else np.array(inertial.origin, dtype=float)
-            origin[:3, 3] = sl * origin[:3, 3] + shift
-            inertial.origin = origin
-            if inertial.mass is not None:
-                inertial.mass = m0 * sm
-            if inertial.inertia is not None:
-                inertial.inertia = np.asarray(inertial.inertia, dtype=float) * rot
-            entry.update(
-                mass_nominal=m0,
-                mass=float(inertial.mass or 0.0),
-                com_shift=[float(x) for x in shift],
-                com=[float(x) for x in origin[:3, 3]],
-            )
+        if link.inertial is not None:
+            entry.update(_scale_inertial(link, sl, sm, rot, shift, ln in static, src))
         else:
             entry.update(mass_nominal=0.0, mass=0.0, com_shift=[0.0, 0.0, 0.0], com=None)
         for item in list(link.visuals) + list(link.collisions):
@@ -608,52 +708,73 @@ def perturb(
             _scale_geometry(item.geometry, sl, urdf_dir)
         per_link[ln] = entry
     for joint in robot.joints:
-        joint.origin = _scale_origin(joint.origin, s_len.get(joint.parent, 1.0))
+        joint.origin = _scale_origin(joint.origin, factors["length"].get(joint.parent, 1.0))
+    return per_link
 
-    # -- payload ----------------------------------------------------------------------------------
-    payload_record = None
-    if m_pay > 0:
-        ydp = _yourdfpy()
-        taken = set(links) | set(joints)
-        pl_name = _unique("hybridctl_payload", taken)
-        pj_name = _unique("hybridctl_payload_joint", taken | {pl_name})
-        i_pay = 0.4 * m_pay * r_pay**2
-        origin = np.eye(4)
-        origin[:3, 3] = p_com
-        visuals = []
-        if r_pay > 0:
-            visuals.append(
-                ydp.Visual(name=f"{pl_name}_visual", geometry=ydp.Geometry(sphere=ydp.Sphere(r_pay)))
-            )
-        robot.links.append(
-            ydp.Link(
-                name=pl_name,
-                inertial=ydp.Inertial(origin=np.eye(4), mass=m_pay, inertia=i_pay * np.eye(3)),
-                visuals=visuals,
-            )
-        )
-        robot.joints.append(
-            ydp.Joint(name=pj_name, type="fixed", parent=frame_link, child=pl_name, origin=origin)
-        )
-        payload_record = {
-            "mass": m_pay,
-            "frame": payload_frame,
-            "parent_link": frame_link,
-            "com": [float(x) for x in p_com],
-            "radius": r_pay,
-            "inertia": i_pay,
-            "link": pl_name,
-            "joint": pj_name,
-        }
 
-    # -- validate the result ----------------------------------------------------------------------
+def _scale_inertial(link, sl: float, sm: float, rot: float, shift, static: bool, src: Path) -> dict:
+    inertial = link.inertial
+    m0 = float(inertial.mass) if inertial.mass is not None else 0.0
+    if inertial.inertia is not None and not static:
+        problem = _inertia_problem(m0, inertial.inertia, triangle_tol=TRIANGLE_TOL)
+        if problem is not None:
+            raise ParameterError(f"link {link.name!r} is not physical in the nominal URDF {str(src)!r}: {problem}")
+    origin = np.eye(4) if inertial.origin is None else np.array(inertial.origin, dtype=float)
+    origin[:3, 3] = sl * origin[:3, 3] + shift
+    inertial.origin = origin
+    if inertial.mass is not None:
+        inertial.mass = m0 * sm
+    if inertial.inertia is not None:
+        inertial.inertia = np.asarray(inertial.inertia, dtype=float) * rot
+    return {
+        "mass_nominal": m0,
+        "mass": float(inertial.mass or 0.0),
+        "com_shift": [float(x) for x in shift],
+        "com": [float(x) for x in origin[:3, 3]],
+    }
+
+
+def _add_payload(robot, m_pay, r_pay, p_com, payload_frame, frame_link, links, joints) -> dict:
+    """Append the payload sphere as a new link on a new fixed joint; its record."""
+    ydp = _yourdfpy()
+    taken = set(links) | set(joints)
+    pl_name = _unique("hybridctl_payload", taken)
+    pj_name = _unique("hybridctl_payload_joint", taken | {pl_name})
+    i_pay = 0.4 * m_pay * r_pay**2
+    origin = np.eye(4)
+    origin[:3, 3] = p_com
+    visuals = []
+    if r_pay > 0:
+        visuals.append(ydp.Visual(name=f"{pl_name}_visual", geometry=ydp.Geometry(sphere=ydp.Sphere(r_pay))))
+    robot.links.append(
+        ydp.Link(
+            name=pl_name,
+            inertial=ydp.Inertial(origin=np.eye(4), mass=m_pay, inertia=i_pay * np.eye(3)),
+            visuals=visuals,
+        )
+    )
+    robot.joints.append(ydp.Joint(name=pj_name, type="fixed", parent=frame_link, child=pl_name, origin=origin))
+    return {
+        "mass": m_pay,
+        "frame": payload_frame,
+        "parent_link": frame_link,
+        "com": [float(x) for x in p_com],
+        "radius": r_pay,
+        "inertia": i_pay,
+        "link": pl_name,
+        "joint": pj_name,
+    }
+
+
+def _validate_result(robot, per_link: dict, static: set[str]) -> None:
+    """Every moving link of the perturbed robot must be physical (:func:`inertia_is_physical`)."""
     for link in robot.links:
         inertial = link.inertial
-        if inertial is None:
+        if inertial is None or link.name in static:
             continue
         mass = 0.0 if inertial.mass is None else inertial.mass
         inertia = np.zeros((3, 3)) if inertial.inertia is None else inertial.inertia
-        problem = _inertia_problem(mass, inertia)
+        problem = _inertia_problem(mass, inertia, triangle_tol=TRIANGLE_TOL)
         if problem is not None:
             e = per_link.get(link.name, {})
             raise ParameterError(
@@ -662,7 +783,9 @@ def perturb(
                 f"inertia factor {e.get('inertia_factor')})"
             )
 
-    # -- record, name, write ----------------------------------------------------------------------
+
+def _record(nominal, src: Path, src_bytes: bytes, inputs: dict, seed_used, per_link: dict, payload_record) -> dict:
+    """The JSON-serialisable record of the perturbation, with its content hash."""
     record = {
         "format": _FORMAT,
         "nominal": {
@@ -671,21 +794,7 @@ def perturb(
             "urdf_path": str(src),
             "urdf_sha256": hashlib.sha256(src_bytes).hexdigest(),
         },
-        "inputs": _jsonable(
-            {
-                "mass_scale": mass_scale,
-                "length_scale": length_scale,
-                "inertia_scale": inertia_scale,
-                "com_shift": com_shift,
-                "payload": payload,
-                "payload_frame": payload_frame,
-                "payload_com": payload_com,
-                "payload_radius": payload_radius,
-                "mass_spread": mass_spread,
-                "com_spread": com_spread,
-                "seed": seed,
-            }
-        ),
+        "inputs": _jsonable(inputs),
         "seed": seed_used,
         "links": per_link,
         "payload": payload_record,
@@ -693,43 +802,24 @@ def perturb(
     # The hash covers what was applied, not how it was asked: mass_scale=2 and {each link: 2} share a file.
     applied = {"format": _FORMAT, "links": per_link, "payload": payload_record}
     canonical = json.dumps(applied, sort_keys=True, allow_nan=False).encode()
-    digest = hashlib.sha256(src_bytes + b"\0" + canonical).hexdigest()[:12]
-    model_name = name if name is not None else f"{nominal.name}-perturbed"
-    if not isinstance(model_name, str) or not model_name:
-        raise ParameterError(f"name must be a non-empty string, got {name!r}")
-    folder = Path(out_dir).expanduser() if out_dir is not None else cache_dir()
-    path = (folder / f"{_safe_name(model_name)}-{digest}.urdf").resolve()
+    record["hash"] = hashlib.sha256(src_bytes + b"\0" + canonical).hexdigest()[:12]
+    return record
+
+
+def _write_urdf(robot, path: Path, src: Path, digest: str) -> None:
+    """Serialise ``robot`` to ``path`` atomically, with a comment saying where it came from."""
+    from lxml import etree
+
     writer = _writer_class()(
         robot=robot,
         build_scene_graph=False,
         load_meshes=False,
         filename_handler=_yourdfpy().filename_handler_null,
     )
-    from lxml import etree
-
     xml = etree.tostring(writer.write_xml(), xml_declaration=True, pretty_print=True, encoding="utf-8")
     comment = f"<!-- written by hybridctl.perturb from {src.name} (perturbation {digest}) -->\n"
     head, _, body = xml.partition(b"\n")
     _write_atomic(path, head + b"\n" + comment.encode() + body)
-
-    record["hash"] = digest
-    record["urdf_path"] = str(path)
-
-    # -- build ------------------------------------------------------------------------------------
-    actual = build_from_urdf(
-        path,
-        package_dirs=nominal.package_dirs,
-        name=model_name,
-        lock_joints=nominal.locked_joints,
-        q_lock=nominal.q_lock,
-        gravity=np.array(nominal.model.gravity.linear),
-        load_geometry=geometry,
-        source=f"perturb({nominal.source or nominal.name!r}, nominal URDF {str(src)!r})",
-    )
-    actual.q_home = np.array(nominal.q_home, dtype=float).copy()
-    actual.perturbation = record
-    check_same_joints(nominal, actual)
-    return actual
 
 
 __all__ = ["perturb", "inertia_is_physical", "cache_dir", "INERTIA_TOL"]

@@ -496,3 +496,25 @@ def test_top_level_perturb_stays_the_function(two_link, tmp_path):
     )
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_unknown_keyword_is_unknown_keyword_error(two_link, tmp_path):
+    """A typo in a keyword gives UnknownKeywordError (a TypeError) listing the valid ones."""
+    from hybridctl.errors import UnknownKeywordError
+
+    with pytest.raises(UnknownKeywordError, match=r"perturb\(\): unrecognized keywords \['mass_scal'\].*'mass_scale'"):
+        perturb(two_link, mass_scal=2.0, out_dir=tmp_path)
+
+
+def test_write_is_atomic_and_os_errors_name_the_path(two_link, tmp_path):
+    """The URDF goes through a temp file in the same folder (none left behind); an OSError names the path."""
+    from hybridctl.errors import OutputFileError
+
+    actual = perturb(two_link, mass_scale=2.0, out_dir=tmp_path / "out")
+    assert [p.name for p in (tmp_path / "out").iterdir()] == [actual.urdf_path.name]
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("a file where the folder should be")
+    with pytest.raises(OutputFileError, match=r"could not write the perturbed URDF '.*not_a_folder/two_link") as exc:
+        perturb(two_link, mass_scale=2.0, out_dir=blocker)
+    assert isinstance(exc.value, OSError) and isinstance(exc.value, HybridCtlError)
+    assert exc.value.filename.startswith(str(blocker))

@@ -13,7 +13,14 @@ import pytest
 import yourdfpy
 from lxml import etree
 
-from hybridctl.errors import FrameNotFoundError, HybridCtlError, ModelMismatchError, ParameterError, URDFError
+from hybridctl.errors import (
+    FrameNotFoundError,
+    HybridCtlError,
+    ModelMismatchError,
+    ParameterError,
+    UnsupportedJointError,
+    URDFError,
+)
 from hybridctl.models import load_model
 from hybridctl.perturb import cache_dir, inertia_is_physical, perturb
 
@@ -283,8 +290,11 @@ def test_joint_elements_survive(tmp_path):
     assert "<mimic" in text
     src = tmp_path / "mimic.urdf"
     src.write_text(text)
-    nominal = load_model(str(src), load_geometry=False)
+    with pytest.raises(UnsupportedJointError, match="'joint2' .* mimics 'joint1'"):
+        load_model(str(src), load_geometry=False)  # a mimic follower must be locked (issue 10)
+    nominal = load_model(str(src), lock_joints=["joint2"], load_geometry=False)
     actual = perturb(nominal, mass_scale=2.0, out_dir=tmp_path)
+    assert actual.locked_joints == ("joint2",)
     joint2 = etree.parse(str(actual.urdf_path)).getroot().find("joint[@name='joint2']")
     assert joint2.find("mimic").attrib == {"joint": "joint1", "multiplier": "2.0", "offset": "0.1"}
     assert joint2.find("safety_controller").attrib == {
@@ -292,9 +302,9 @@ def test_joint_elements_survive(tmp_path):
         "soft_lower_limit": "-2.0",
         "soft_upper_limit": "2.0",
     }
+    assert {k: float(v) for k, v in joint2.find("dynamics").attrib.items()} == {"damping": 0.5, "friction": 0.25}
     np.testing.assert_array_equal(actual.model.damping, nominal.model.damping)
     np.testing.assert_array_equal(actual.model.friction, nominal.model.friction)
-    assert actual.model.damping[1] == 0.5
 
 
 def test_file_naming_and_cache(two_link, tmp_path):
@@ -486,3 +496,25 @@ def test_top_level_perturb_stays_the_function(two_link, tmp_path):
     )
     proc = subprocess.run([sys.executable, "-c", code], cwd=REPO, capture_output=True, text=True, timeout=60)
     assert proc.returncode == 0, proc.stderr
+
+
+def test_unknown_keyword_is_unknown_keyword_error(two_link, tmp_path):
+    """A typo in a keyword gives UnknownKeywordError (a TypeError) listing the valid ones."""
+    from hybridctl.errors import UnknownKeywordError
+
+    with pytest.raises(UnknownKeywordError, match=r"perturb\(\): unrecognized keywords \['mass_scal'\].*'mass_scale'"):
+        perturb(two_link, mass_scal=2.0, out_dir=tmp_path)
+
+
+def test_write_is_atomic_and_os_errors_name_the_path(two_link, tmp_path):
+    """The URDF goes through a temp file in the same folder (none left behind); an OSError names the path."""
+    from hybridctl.errors import OutputFileError
+
+    actual = perturb(two_link, mass_scale=2.0, out_dir=tmp_path / "out")
+    assert [p.name for p in (tmp_path / "out").iterdir()] == [actual.urdf_path.name]
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("a file where the folder should be")
+    with pytest.raises(OutputFileError, match=r"could not write the perturbed URDF '.*not_a_folder/two_link") as exc:
+        perturb(two_link, mass_scale=2.0, out_dir=blocker)
+    assert isinstance(exc.value, OSError) and isinstance(exc.value, HybridCtlError)
+    assert exc.value.filename.startswith(str(blocker))

@@ -8,18 +8,29 @@ chattering, effort) are computed from it by :mod:`hybridctl.metrics`.
 
 It saves to a compressed ``.npz`` (arrays plus a JSON header, no pickles) and
 loads back only from files with the right format tag.
+
+:func:`robots_from_result` rebuilds, from a result's metadata alone, the two robots it
+was simulated with: the actual plant of Eq. (5) and the nominal model of Eq. (7) the
+controller used. A result file is data: what it records is read, never used as a place
+to write to (a deleted perturbed URDF is rebuilt in the perturb cache only).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import json
+import os
+import warnings
 from pathlib import Path
 
 import numpy as np
+import pinocchio as pin
 
-from .errors import ResultFileError
+from .errors import HybridCtlError, ModelNotFoundError, ResultFileError
 from .metrics import l2_norm, summarize
+from .models import BUNDLED, RobotModel, as_robot_model, build_from_urdf, check_same_joints, erd_robot_names, load_model
+from .perturb import _KEYWORDS as _PERTURB_KEYWORDS
+from .perturb import perturb
 
 FORMAT = "hybridctl-simresult-1"
 
@@ -153,4 +164,188 @@ def _json_default(o):
     return repr(o)
 
 
-__all__ = ["SimResult", "FORMAT"]
+
+
+# ------------------------------------------------------------------------------------------------
+# Where a result came from: rebuilding its robots
+# ------------------------------------------------------------------------------------------------
+#: perturb() keywords a recorded perturbation may set again. Never ``out_dir`` (a recorded folder is not a
+#: place to write to), ``name`` (the model name is the result's robot) or ``load_geometry`` (the caller's choice).
+_REPERTURB_KEYWORDS = tuple(k for k in _PERTURB_KEYWORDS if k not in ("out_dir", "name", "load_geometry"))
+
+
+def _known_robot(name) -> bool:
+    """True for a bundled or example-robot-data robot name."""
+    if not isinstance(name, str) or not name:
+        return False
+    if name in BUNDLED:
+        return True
+    try:
+        return name in erd_robot_names()
+    except ImportError:  # pragma: no cover - example-robot-data is a dependency
+        return False
+
+
+def _load(source, meta: dict) -> RobotModel:
+    return load_model(source, lock_joints=tuple(meta.get("locked_joints") or ()), gravity=meta.get("gravity"))
+
+
+def _nominal_of(result_meta: dict, robot, where: str) -> RobotModel:
+    """The nominal robot: ``robot`` if given, else the first of the recorded sources that can be loaded."""
+    meta, label = result_meta, result_meta.get("robot")
+    try:
+        if isinstance(robot, (RobotModel, pin.Model)):
+            return as_robot_model(robot)
+        if robot is not None:
+            return _load(robot, meta)
+        if _known_robot(meta.get("nominal_robot")):
+            return _load(meta["nominal_robot"], meta)
+        if meta.get("nominal_urdf") and Path(meta["nominal_urdf"]).is_file():
+            return _load(meta["nominal_urdf"], meta)
+        if _known_robot(label):
+            return _load(label, meta)
+        if meta.get("actual_urdf") and Path(meta["actual_urdf"]).is_file():
+            return _load(meta["actual_urdf"], meta)
+    except ModelNotFoundError as exc:
+        raise ResultFileError(f"cannot rebuild the nominal robot of the result{where}: {exc}") from exc
+    raise ResultFileError(
+        f"cannot tell which robot the result{where} is for (robot={label!r}, nominal_robot="
+        f"{meta.get('nominal_robot')!r}, nominal_urdf={meta.get('nominal_urdf')!r} does not exist); "
+        "pass robot= (--robot)"
+    )
+
+
+def _actual_of(nominal: RobotModel, meta: dict, urdf, where: str) -> RobotModel:
+    """The actual robot: ``urdf`` if given, else the recorded actual URDF, else the recorded perturbation again."""
+    label = meta.get("robot")
+    actual_urdf = urdf if urdf is not None else meta.get("actual_urdf")
+    unperturbed = urdf is None and nominal.urdf_path is not None and _same_file(actual_urdf, meta.get("nominal_urdf"))
+    if actual_urdf is None or unperturbed:
+        return nominal
+    if Path(actual_urdf).is_file():
+        pkg = tuple(nominal.package_dirs) + (str(Path(actual_urdf).resolve().parent),)
+        actual = build_from_urdf(
+            Path(actual_urdf),
+            package_dirs=pkg,
+            name=label if urdf is None and isinstance(label, str) else None,
+            lock_joints=nominal.locked_joints,
+            q_lock=nominal.q_lock,
+            gravity=meta.get("gravity"),
+            source=str(actual_urdf),
+        )
+        actual.q_home = np.array(nominal.q_home, dtype=float)
+        return actual
+    if urdf is not None:
+        raise ResultFileError(f"--urdf {str(urdf)!r} does not exist")
+    return _reperturb(nominal, meta, where)
+
+
+def robots_from_result(result, robot=None, urdf=None) -> tuple[RobotModel, RobotModel]:
+    """Rebuild the (actual, nominal) RobotModels a result was simulated with, from ``result.meta``.
+
+    Parameters
+    ----------
+    result:
+        A :class:`SimResult` (or a path to a saved one).
+    robot:
+        Override the nominal robot: a name, a URDF path or a RobotModel. Default: the
+        result's ``nominal_robot`` (a robot name), else its ``nominal_urdf``, else ``robot``.
+    urdf:
+        Override the actual arm's URDF. Default: the result's ``actual_urdf``; if that file
+        is gone (a cleared cache) but the result records its perturbation, the same
+        perturbation is applied again to the nominal (same seed: the same file), written
+        to the perturb cache (:func:`hybridctl.perturb.cache_dir`) whatever the result says.
+
+    Both get the result's locked joints and gravity (not a custom ``q_lock``: the lock
+    posture is not recorded; the SRDF's is used). They are returned as loaded: a viewer
+    adds stick-figure geometry itself to a model that has none.
+
+    Returns
+    -------
+    (actual, nominal)
+        The plant of Eq. (5) and the controller's nominal model of Eq. (7); the same object
+        twice when the result was simulated on the nominal itself.
+
+    Raises
+    ------
+    ResultFileError
+        The result is not a hybridctl result, a robot cannot be rebuilt from it, or the
+        joint count (nq, nv) of a robot differs from the result's.
+    """
+    source = None
+    if isinstance(result, (str, os.PathLike)):
+        source = str(result)
+        result = SimResult.load(result)
+    meta = getattr(result, "meta", None)
+    where = f" {source!r}" if source else ""
+    if not isinstance(meta, dict) or "nq" not in meta or "nv" not in meta or not hasattr(result, "q"):
+        raise ResultFileError(f"the result{where} has no hybridctl metadata (meta['nq'], meta['nv'])")
+    nq = int(np.asarray(result.q).shape[1]) if np.ndim(result.q) == 2 else -1
+    if nq != int(meta["nq"]):
+        raise ResultFileError(f"the result{where} has q of shape {np.shape(result.q)} but meta says nq={meta['nq']}")
+    nominal = _nominal_of(meta, robot, where)
+    _check_counts(nominal, meta, where, "robot")
+    actual = _actual_of(nominal, meta, urdf, where)
+    _check_counts(actual, meta, where, "urdf" if urdf is not None else "robot")
+    if actual is not nominal:
+        try:
+            check_same_joints(nominal, actual)
+        except HybridCtlError as exc:
+            raise ResultFileError(f"the actual and nominal arms of the result{where} differ: {exc}") from exc
+    names = meta.get("dof_names")
+    if names and list(names) != nominal.dof_names:
+        warnings.warn(
+            f"the result{where} was simulated with joints {list(names)}, but {nominal.name!r} has "
+            f"{nominal.dof_names}; drawing it anyway (same count)",
+            stacklevel=2,
+        )
+    return actual, nominal
+
+
+def _same_file(a, b) -> bool:
+    try:
+        return a is not None and b is not None and Path(a).resolve() == Path(b).resolve()
+    except OSError:
+        return False
+
+
+def _check_counts(robot: RobotModel, meta: dict, where: str, option: str) -> None:
+    if robot.nq != int(meta["nq"]) or robot.nv != int(meta["nv"]):
+        raise ResultFileError(
+            f"the result{where} is for robot {meta.get('robot')!r} with nq={meta['nq']}, nv={meta['nv']}, "
+            f"but {robot.name!r} has nq={robot.nq}, nv={robot.nv}; pass the matching --{option}"
+        )
+
+
+def _reperturb(nominal: RobotModel, meta: dict, where: str) -> RobotModel:
+    """Apply the result's recorded perturbation to the nominal again (its URDF was deleted).
+
+    The file is data: only the perturbation's physical inputs and seed are taken from it.
+    The URDF is written where :func:`~hybridctl.perturb` writes by default (its cache),
+    never to a folder the result names; the recorded robot name is only the model's name
+    (perturb turns it into a plain file stem).
+    """
+    record = meta.get("perturbation")
+    if not isinstance(record, dict) or not isinstance(record.get("inputs"), dict):
+        raise ResultFileError(
+            f"the actual arm's URDF {meta.get('actual_urdf')!r} of the result{where} no longer exists and the "
+            "result records no perturbation to rebuild it from; pass urdf= (--urdf)"
+        )
+    kwargs = {k: v for k, v in record["inputs"].items() if k in _REPERTURB_KEYWORDS and v is not None}
+    if record.get("seed") is not None:
+        kwargs["seed"] = record["seed"]
+    label = meta.get("robot")
+    try:
+        actual = perturb(nominal, name=label if isinstance(label, str) and label else None, out_dir=None, **kwargs)
+    except HybridCtlError as exc:
+        raise ResultFileError(f"could not rebuild the actual arm of the result{where}: {exc}") from exc
+    if record.get("hash") and actual.perturbation.get("hash") != record["hash"]:
+        warnings.warn(
+            f"the rebuilt actual arm of the result{where} differs from the simulated one (perturbation hash "
+            f"{actual.perturbation.get('hash')} vs {record['hash']}): the nominal URDF changed since",
+            stacklevel=4,  # the caller of robots_from_result
+        )
+    return actual
+
+
+__all__ = ["SimResult", "FORMAT", "robots_from_result"]

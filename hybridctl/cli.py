@@ -54,14 +54,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="Monte Carlo campaign: controllers on sampled plants (local or Ray)")
     add_sweep_arguments(p)
     p.set_defaults(func=run_sweep)
-    try:
-        from .viz import add_replay_arguments, run_replay
+    from .cli_replay import add_replay_arguments, run_replay
 
-        p = sub.add_parser("replay", help="replay a saved run.npz in meshcat (needs hybridctl[viz])")
-        add_replay_arguments(p)
-        p.set_defaults(func=run_replay)
-    except ImportError:  # pragma: no cover
-        pass
+    p = sub.add_parser("replay", help="replay a saved run.npz in meshcat (needs hybridctl[viz])")
+    add_replay_arguments(p)
+    p.set_defaults(func=run_replay)
     return parser
 
 

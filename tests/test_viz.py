@@ -24,7 +24,9 @@ import numpy as np
 import pytest
 
 import hybridctl as hc
-from hybridctl.errors import OptionalDependencyError, PortInUseError, ResultFileError
+from hybridctl.cli_replay import add_replay_arguments, run_replay
+from hybridctl.errors import ModelMismatchError, OptionalDependencyError, PortInUseError, ResultFileError
+from hybridctl.results import robots_from_result
 
 CHROMIUM = "/usr/bin/chromium"
 IN_CI = bool(os.environ.get("CI"))
@@ -321,11 +323,11 @@ def test_replay_html_export_contains_the_animation_and_renders(two_link_npz, ren
     """`hybridctl replay run.npz --html out.html --speed 0.5`: one animation, T/speed long, that plays and scrubs."""
     npz, result = two_link_npz
     out_html = tmp_path / "replay.html"
-    args = viz.add_replay_arguments(argparse.ArgumentParser()).parse_args(
+    args = add_replay_arguments(argparse.ArgumentParser()).parse_args(
         [str(npz), "--html", str(out_html), "--speed", "0.5"]
     )
     out = io.StringIO()
-    assert viz.run_replay(args, out=out) == 0
+    assert run_replay(args, out=out) == 0
     assert "wrote" in out.getvalue() and str(out_html) in out.getvalue()
     text = out_html.read_text(encoding="utf-8")
     assert "<script src=" not in text and "<link" not in text, "the export must be self-contained"
@@ -406,20 +408,91 @@ def test_live_viz_runs_in_scaled_real_time_and_keeps_the_animation(arms):
         assert len(anim) == 1 and anim[0]["options"]["play"] is False
 
 
-def test_live_callback_chains_a_user_callback(arms):
-    """simulate(viz=...) support: the user's callback still runs at its own rate next to the viewer's."""
+def test_attach_chains_a_user_callback_at_its_own_rate(arms):
+    """LiveViz.attach (what simulate(viz=...) calls): the user's callback keeps its rate next to the viewer's."""
     actual, nominal = arms
     calls = []
     with viz.Viewer(actual, nominal, server=False, out=None) as v:
         live = viz.LiveViz(v, fps=500)  # a pose every 2 ms of simulated time
         shown = []
         v.display = lambda q, q_d=None, _d=v.display: (shown.append(1), _d(q, q_d))  # count the poses shown
-        cb, every, got = viz.live_callback(live, 1e-3, callback=lambda *a: calls.append(a[0]), callback_every=3)
-        assert got is live and every == 1  # gcd(2, 3)
+        cb, every = live.attach(actual, nominal, 1e-3, callback=lambda *a: calls.append(a[0]), callback_every=3)
+        assert every == 1  # gcd(2, 3)
         hc.simulate(actual, hc.ComputedTorque(nominal), hc.trajectories.paper_two_link(), T=0.2, callback=cb,
                     callback_every=every)
+        assert live.attach(actual, nominal, 1e-3) == (live, 2)  # no user callback: the LiveViz itself
+        with pytest.raises(hc.ParameterError, match="callback_every must be an integer >= 1, got 0"):
+            live.attach(actual, nominal, 1e-3, callback=print, callback_every=0)
+        with pytest.raises(ModelMismatchError, match="nq=2.*nq=6"):
+            live.attach(hc.load_model("ur5", load_geometry=False), None, 1e-3)
     assert len(calls) == 67 and calls == pytest.approx([0.003 * k for k in range(67)])  # k = 0, 3, ..., 198
     assert len(shown) == 100  # k = 0, 2, ..., 198
+
+
+def test_simulate_shows_a_run_through_a_live_viz_it_builds_the_viewer_of(arms):
+    """simulate(viz=LiveViz(...)): a Viewer of the plant with the controller's nominal as ghost; finish() after."""
+    actual, nominal = arms
+    with viz.LiveViz(speed=3.0, server=False, out=None) as live:
+        assert live.viewer is None
+        result = hc.simulate(actual, hc.ComputedTorque(nominal), hc.trajectories.paper_two_link(), T=0.3,
+                             q0=[2.0, 2.0], viz=live)
+        v = live.viewer
+        assert v.actual.urdf_path == actual.urdf_path and v.nominal.urdf_path == nominal.urdf_path
+        anim = [c for c in viz.decode_static_html(v.static_html()) if c["type"] == "set_animation"]
+        assert len(anim) == 1 and anim[0]["options"]["play"] is False  # finish(result) ran
+        frames = {len(t["keys"]) for clip in anim[0]["animations"] for t in clip["clip"]["tracks"]}
+        assert result.T == pytest.approx(0.3) and frames == {4}  # 0.1 s of wall time at 30 fps: t = 0, 0.1, 0.2, 0.3
+        assert v.animation_info["speed"] == 3.0
+    assert v.closed
+
+
+def test_simulate_accepts_a_viewer_which_wraps_itself_in_a_live_viz(arms):
+    """simulate(viz=viewer) shows the run and leaves it loaded as an animation, not playing."""
+    actual, nominal = arms
+    with viz.Viewer(actual, nominal, server=False, out=None) as v:
+        hc.simulate(actual, hc.ComputedTorque(nominal), hc.trajectories.paper_two_link(), T=0.1, viz=v)
+        anim = [c for c in viz.decode_static_html(v.static_html()) if c["type"] == "set_animation"]
+        assert len(anim) == 1 and anim[0]["options"]["play"] is False
+        assert v.animation_info["speed"] == 1.0 and v.animation_info["T"] == pytest.approx(0.1)
+
+
+def test_moved_names_still_work_and_say_where_they_went(arms, two_link_npz):
+    """hybridctl.viz.robots_from_result / live_callback / run_replay: DeprecationWarning, same behaviour."""
+    actual, nominal = arms
+    with pytest.warns(DeprecationWarning, match="hybridctl.results.robots_from_result"):
+        old = viz.robots_from_result
+    assert old is robots_from_result
+    for name in ("add_replay_arguments", "run_replay", "add_viz_arguments"):
+        with pytest.warns(DeprecationWarning, match=f"hybridctl.cli_replay.{name}"):
+            getattr(viz, name)
+    with viz.Viewer(actual, nominal, server=False, out=None) as v:
+        live = viz.LiveViz(v, fps=500)
+        with pytest.warns(DeprecationWarning, match="live_callback is deprecated"):
+            cb, every, got = viz.live_callback(live, 1e-3, callback=print, callback_every=3)
+        assert got is live and every == 1
+        with pytest.warns(DeprecationWarning), pytest.raises(hc.ParameterError, match="viz must be True"):
+            viz.live_callback("yes", 1e-3)
+    with pytest.raises(AttributeError, match="no attribute 'viz_from_args'"):
+        viz.viz_from_args  # noqa: B018  (removed: dead code)
+
+
+def test_save_html_replaces_the_file_atomically(arms, tmp_path):
+    """A failed export leaves the previous file whole and no temporary file; a good one replaces it, mode as open()."""
+    actual, nominal = arms
+    path = tmp_path / "scene.html"
+    with viz.Viewer(actual, nominal, server=False, out=None) as v:
+        v.save_html(path, title="first")
+        before = path.read_bytes()
+        with pytest.raises(UnicodeEncodeError):
+            v.save_html(path, title="\ud800")  # a lone surrogate: encoding fails once the file is open
+        assert path.read_bytes() == before, "a failed write damaged the existing file"
+        assert sorted(p.name for p in tmp_path.iterdir()) == ["scene.html"], "a temporary file was left"
+        v.display([0.3, 0.2])
+        v.save_html(path, title="second")
+    assert path.read_bytes() != before and "<title>second</title>" in path.read_text(encoding="utf-8")
+    plain = tmp_path / "plain.txt"
+    plain.write_text("x")
+    assert path.stat().st_mode & 0o777 == plain.stat().st_mode & 0o777
 
 
 # ------------------------------------------------------------------------------------------------
@@ -435,9 +508,9 @@ def test_a_file_that_is_not_a_result_is_a_clear_error(tmp_path):
                         (tmp_path / "missing.npz", "no such result file")):
         with pytest.raises(ResultFileError, match=match):
             viz.replay(path, html=tmp_path / "x.html", out=None)
-    args = viz.add_replay_arguments(argparse.ArgumentParser()).parse_args([str(other), "--html", "x.html"])
+    args = add_replay_arguments(argparse.ArgumentParser()).parse_args([str(other), "--html", "x.html"])
     err = io.StringIO()
-    assert viz.run_replay(args, out=None, err=err) == 2
+    assert run_replay(args, out=None, err=err) == 2
     assert "error:" in err.getvalue() and str(other) in err.getvalue()
     assert not (tmp_path / "x.html").exists()
 
@@ -451,25 +524,10 @@ def test_a_result_of_another_robot_is_a_clear_error(two_link_npz, tmp_path):
         with pytest.raises(ResultFileError, match="nq=6"):
             v.animate(result)
     with pytest.raises(ResultFileError, match="does not exist"):
-        viz.robots_from_result(result, urdf=tmp_path / "nope.urdf")
+        robots_from_result(result, urdf=tmp_path / "nope.urdf")
     bad = hc.SimResult(**{**result.__dict__, "meta": {"robot": "two_link"}})
     with pytest.raises(ResultFileError, match="no hybridctl metadata"):
-        viz.robots_from_result(bad)
-
-
-def test_robots_are_rebuilt_from_the_result(two_link_npz, arms, tmp_path):
-    """From meta alone: the perturbed actual (lengths x1.2) and the nominal; a deleted URDF is perturbed again."""
-    npz, _ = two_link_npz
-    actual, nominal = viz.robots_from_result(npz)
-    assert actual.urdf_path == arms[0].urdf_path and nominal.urdf_path == arms[1].urdf_path
-    geom = {g.name: g for g in actual.visual_model.geometryObjects}
-    assert geom["link1_0"].geometry.halfLength == pytest.approx(0.6)  # the 1 m cylinder, scaled to 1.2 m
-    # a cleared cache: the recorded perturbation is applied again, to the same file
-    ours = hc.perturb(arms[1], mass_scale=2.0, length_scale=1.2, out_dir=tmp_path)
-    run = hc.simulate(ours, hc.ComputedTorque(arms[1]), hc.trajectories.paper_two_link(), T=0.01)
-    ours.urdf_path.unlink()
-    rebuilt, _ = viz.robots_from_result(run)
-    assert rebuilt.perturbation["hash"] == ours.perturbation["hash"]
+        robots_from_result(bad)
 
 
 def test_missing_meshcat_says_how_to_install_it(monkeypatch, arms):
@@ -477,6 +535,11 @@ def test_missing_meshcat_says_how_to_install_it(monkeypatch, arms):
     monkeypatch.setitem(sys.modules, "meshcat", None)
     with pytest.raises(OptionalDependencyError, match=r'pip install "hybridctl\[viz\]"'):
         viz.Viewer(arms[0], server=False)
+    with pytest.raises(OptionalDependencyError, match=r'pip install "hybridctl\[viz\]"'):
+        viz.MeshcatServer()
+    with pytest.raises(OptionalDependencyError, match=r'pip install "hybridctl\[viz\]"'):
+        viz.LiveViz(server=False).attach(arms[0], None, 1e-3)  # builds its Viewer only now
+    assert viz.server() is None
 
 
 # ------------------------------------------------------------------------------------------------

@@ -17,8 +17,8 @@ from __future__ import annotations
 import os
 import sys
 
-# Run as a script, Python puts this folder (hybridctl/) first on sys.path: drop it, or hybridctl's modules
-# (errors.py, network.py, ...) would shadow modules that tornado, zmq or meshcat import.
+# Run as a script, Python puts this folder (hybridctl/viz/) first on sys.path: drop it, or the modules here
+# (server.py, scene.py, geometry.py, ...) would shadow modules that tornado, zmq or meshcat import.
 _HERE = os.path.dirname(os.path.abspath(__file__))
 sys.path[:] = [p for p in sys.path if os.path.abspath(p or os.curdir) != _HERE]
 
@@ -84,6 +84,8 @@ def main(argv: list[str]) -> int:
         pass
     return 0
 
+
+__all__ = ["main"]
 
 if __name__ == "__main__":
     sys.exit(main(sys.argv[1:]))

@@ -125,11 +125,41 @@ def _cmd_sweep(args) -> int:
 
 
 # -- replay -----------------------------------------------------------------------------------------------
-def _add_replay(sub) -> None:
+def add_replay_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
+    """Add the arguments of ``hybridctl replay`` to ``parser`` (a subparser); returns it."""
+    parser.add_argument("result", help="a result saved by `hybridctl run --out` / SimResult.save (.npz)")
+    parser.add_argument("--robot", help="nominal robot name or URDF (default: the one recorded in the result)")
+    parser.add_argument("--urdf", help="URDF of the actual arm (default: the one recorded in the result)")
+    parser.add_argument("--speed", type=float, default=1.0, help="playback speed, <1 for slow motion (default 1)")
+    parser.add_argument("--fps", type=float, default=30.0, help="animation frames per second (default 30)")
+    parser.add_argument("--html", metavar="OUT.html", help="write a self-contained HTML file (no server) and exit")
+    parser.add_argument("--serve", action="store_true", help="with --html: also serve the scene live")
+    parser.add_argument("--port", type=int, help=f"web port of the meshcat server (default: {DEFAULT_VIEWER_PORT} or "
+                        "the next free one); an explicit port that is taken is an error")
+    parser.add_argument("--open", action="store_true", help="open the page in the web browser")
+    parser.add_argument("--no-wait", action="store_true", help="exit right after loading (stops the server)")
+    return parser
+
+
+def run_replay(args: argparse.Namespace, out="stdout", err=None) -> int:
+    """Run ``hybridctl replay`` from parsed arguments: 0 on success, 2 on a hybridctl error (message on ``err``).
+
+    ``out``, ``err``: where messages and errors are printed (default stdout and stderr; ``out=None``: nowhere).
+    """
+    from .viz.playback import replay
+
+    out = sys.stdout if isinstance(out, str) and out == "stdout" else out
+    err = sys.stderr if err is None else err
     try:
-        from .viz import add_replay_arguments, run_replay
-    except ImportError:  # the viewer's optional dependencies are checked when it runs, not here
-        return
+        replay(args.result, robot=args.robot, urdf=args.urdf, speed=args.speed, fps=args.fps, html=args.html,
+               serve=True if args.serve else None, port=args.port, open=args.open, block=not args.no_wait, out=out)
+    except HybridCtlError as exc:
+        print(f"hybridctl replay: error: {exc}", file=err, flush=True)
+        return 2
+    return 0
+
+
+def _add_replay(sub) -> None:
     p = sub.add_parser("replay", help="replay a saved run.npz in meshcat (needs hybridctl[viz])")
     add_replay_arguments(p)
     p.set_defaults(func=run_replay)
@@ -162,7 +192,7 @@ def main(argv=None) -> int:
         return 0
 
 
-__all__ = ["build_parser", "main", "add_viz_arguments"]
+__all__ = ["build_parser", "main", "add_viz_arguments", "add_replay_arguments", "run_replay"]
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(main())

@@ -329,10 +329,9 @@ def _attach_viz(viz, robot, controller, dt, callback, callback_every):
         return callback, callback_every, None
     nominal = getattr(controller, "robot", None)
     nominal = nominal if isinstance(nominal, RobotModel) else None
-    if viz is True or not callable(getattr(viz, "attach", None)):
-        from .viz import live_callback  # transitional: the viewer package gives LiveViz.attach
-
-        return live_callback(viz, dt, callback=callback, callback_every=callback_every, robot=robot, nominal=nominal)
+    if not callable(getattr(viz, "attach", None)):
+        raise ParameterError(f"viz must be a live view with attach() and finish(), such as hybridctl.viz.LiveViz() "
+                             f"or a hybridctl.viz.Viewer; got {viz!r} (the simulator does not import the viewer)")
     cb, every = viz.attach(robot, nominal, dt, callback=callback, callback_every=callback_every)
     return cb, every, viz
 

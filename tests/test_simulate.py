@@ -292,3 +292,9 @@ def test_wrong_disturbance_shape_later_is_an_error(two_link):
                     disturbance=dist)
     # t = 0.04 is the last RK4 stage of period 39 (which starts at 0.039): 39 periods completed
     assert err.value.result is not None and len(err.value.result.tau) == 39
+
+
+def test_viz_true_names_the_live_view_to_pass(two_link):
+    """simulate never imports the viewer: viz=True is refused with the object to pass instead."""
+    with pytest.raises(hc.ParameterError, match="hybridctl.viz.LiveViz"):
+        hc.simulate(two_link, hc.ComputedTorque(two_link), hc.trajectories.paper_two_link(), T=0.01, viz=True)

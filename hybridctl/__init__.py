@@ -14,7 +14,7 @@ matrix inequality (17).
 
 from . import disturbances, trajectories  # noqa: E402
 from ._version import __version__
-from .ctc import ComputedTorque  # noqa: E402
+from .controllers import ComputedTorque  # noqa: E402
 from .errors import *  # noqa: E402,F403
 from .errors import __all__ as _errors_all  # noqa: E402
 from .models import RobotModel, load_model  # noqa: E402
@@ -47,10 +47,14 @@ def __getattr__(name):  # lazy imports: modules being written by other parts of 
 
         return getattr(design, name)
     if name in ("HybridController",):
-        from .controller import HybridController
+        from .controllers import HybridController
 
         return HybridController
-    if name in ("viz", "plots", "metrics", "design", "network", "robust", "baselines", "campaign", "scenarios",
+    if name in ("network", "robust"):
+        import importlib
+
+        return importlib.import_module(f".controllers.{name}", __name__)
+    if name in ("viz", "plots", "metrics", "design", "baselines", "campaign", "scenarios",
                 "controllers", "runner", "reproduce"):
         import importlib
 

@@ -1,117 +1,12 @@
-"""Computed torque control on the nominal model, Eq. (8):
-
-    τ0 = M0(q) (q̈_d − Kv ė − Kp e) + H0(q, q̇),   e = q ⊖ q_d,  ė = q̇ − q̇_d,
-
-with M0 from ``pinocchio.crba`` and H0 = C0 q̇ + G0 from
-``pinocchio.nonLinearEffects`` on the nominal model. On the nominal plant the
-error obeys ë + Kv ė + Kp e = 0, Eq. (9). The error is computed with
-``pinocchio.difference(model, q_d, q)`` so continuous joints (nq != nv) wrap
-correctly through ±π.
-"""
+"""Deprecated: computed torque, Eq. (8), moved to :mod:`hybridctl.controllers.ctc`."""
 
 from __future__ import annotations
 
-import numpy as np
-import pinocchio as pin
+from ._deprecated import moved
+from ._validate import state_shapes
+from .controllers.ctc import ComputedTorque, check_gains, ctc_roots, error_matrices
 
-from ._validate import as_matrix, state_shapes
-from .errors import ParameterError
-from .models import RobotModel, as_robot_model
-from .protocol import ControllerBase
-
-
-def error_matrices(Kp: np.ndarray, Kv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """A0 = [[0, I], [−Kp, −Kv]] (2n×2n) and B0 = [[0], [I]] (2n×n) of Eq. (13)."""
-    n = Kp.shape[0]
-    A0 = np.block([[np.zeros((n, n)), np.eye(n)], [-Kp, -Kv]])
-    B0 = np.vstack([np.zeros((n, n)), np.eye(n)])
-    return A0, B0
-
-
-def check_gains(Kp, Kv, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Validate gains (scalar, vector or (n, n)) and require A0 Hurwitz; return (Kp, Kv) matrices."""
-    Kp, Kv = as_matrix(Kp, n, "Kp"), as_matrix(Kv, n, "Kv")
-    A0, _ = error_matrices(Kp, Kv)
-    eig = np.linalg.eigvals(A0)
-    if np.max(eig.real) >= 0:
-        raise ParameterError(
-            "Kp, Kv must make A0 = [[0, I], [-Kp, -Kv]] Hurwitz (roots of s² + Kv s + Kp in the open left "
-            f"half-plane); its eigenvalue with largest real part is {eig[np.argmax(eig.real)]:.4g}"
-        )
-    return Kp, Kv
-
-
-class ComputedTorque(ControllerBase):
-    """Computed torque controller, Eq. (8), on a nominal model.
-
-    Parameters
-    ----------
-    model:
-        Nominal :class:`~hybridctl.models.RobotModel` (or a bare ``pinocchio.Model``).
-    Kp:
-        Proportional gain [1/s²]: scalar (× I), shape (nv,) (diagonal) or (nv, nv).
-    Kv:
-        Derivative gain [1/s]: same forms.
-    """
-
-    name = "ctc"
-
-    def __init__(self, model, Kp=100.0, Kv=50.0):
-        self.robot: RobotModel = as_robot_model(model)
-        self.model = self.robot.model
-        self.data = self.model.createData()
-        self.nq, self.nv = self.model.nq, self.model.nv
-        self.Kp, self.Kv = check_gains(Kp, Kv, self.nv)
-        self._diag = bool(np.allclose(self.Kp, np.diag(np.diag(self.Kp)))
-                          and np.allclose(self.Kv, np.diag(np.diag(self.Kv))))
-        self._kp, self._kv = np.diag(self.Kp).copy(), np.diag(self.Kv).copy()
-        self._lower = np.tril_indices(self.nv, -1)
-        # Pinocchio's C++ crba fills the upper triangle only; some Python bindings symmetrise already.
-        M = pin.crba(self.model, self.data, pin.randomConfiguration(
-            self.model, -np.ones(self.nq), np.ones(self.nq)) if self.nq == self.nv else pin.neutral(self.model))
-        self._needs_sym = not np.array_equal(M, M.T)
-        self._last: dict = {}
-
-    # One named term per method (pink style): the hybrid controller reuses them.
-    def errors(self, q, v, q_d, v_d) -> tuple[np.ndarray, np.ndarray]:
-        """e = q ⊖ q_d (nv,) and ė = v − v_d (nv,)."""
-        return pin.difference(self.model, q_d, q), v - v_d
-
-    def dynamics(self, q, v) -> tuple[np.ndarray, np.ndarray]:
-        """Nominal M0(q) (nv, nv), symmetrised, and H0(q, v) = C0 v + G0 (nv,)."""
-        M = pin.crba(self.model, self.data, q).copy()
-        if self._needs_sym:
-            M[self._lower] = M.T[self._lower]
-        H = pin.nonLinearEffects(self.model, self.data, q, v).copy()
-        return M, H
-
-    def outer_loop(self, e, edot, a_d) -> np.ndarray:
-        """The commanded acceleration q̈_d − Kv ė − Kp e (nv,)."""
-        if self._diag:
-            return a_d - self._kv * edot - self._kp * e
-        return a_d - self.Kv @ edot - self.Kp @ e
-
-    def compute(self, q, v, q_d, v_d, a_d):
-        """Return (τ0, M0, H0, e, ė) for the given state and reference."""
-        e, edot = self.errors(q, v, q_d, v_d)
-        M, H = self.dynamics(q, v)
-        tau0 = M @ self.outer_loop(e, edot, a_d) + H
-        return tau0, M, H, e, edot
-
-    def update(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
-        """τ0 of Eq. (8), shape (nv,) [N·m]."""
-        tau0, *_ = self.compute(q, v, q_d, v_d, a_d)
-        self._last = {"tau0": tau0}
-        return tau0
-
-    def parts(self) -> dict:
-        """{"tau0": τ0} of the last update."""
-        return dict(self._last)
-
-    def describe(self) -> dict:
-        """Name and gains, JSON-serialisable."""
-        return {"name": self.name, "class": type(self).__name__, "Kp": self.Kp.tolist(), "Kv": self.Kv.tolist(),
-                "model": self.robot.name, "urdf": str(self.robot.urdf_path)}
+moved("hybridctl.ctc", "hybridctl.controllers.ctc")
 
 
 def check_state_shapes(q0, v0, nq: int, nv: int):
@@ -119,4 +14,4 @@ def check_state_shapes(q0, v0, nq: int, nv: int):
     return state_shapes(q0, v0, nq, nv)
 
 
-__all__ = ["ComputedTorque", "error_matrices", "check_gains"]
+__all__ = ["ComputedTorque", "error_matrices", "check_gains", "ctc_roots", "check_state_shapes"]

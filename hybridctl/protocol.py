@@ -14,13 +14,23 @@ A controller is an object with
     the simulator.
 
 Shapes: ``q``, ``q_d`` (nq,); ``v``, ``v_d``, ``a_d`` (nv,).
+
+A controller factory (:class:`ControllerFactory`, the values of
+``hybridctl.controllers.REGISTRY``) builds one from a nominal model and keywords:
+``factory(robot, *, seed, **params) -> Controller``, where ``params`` are the CTC gains
+``Kp``, ``Kv`` the controller is matched to and every parameter of its own; an unknown
+keyword is an UnknownKeywordError, two keywords that set the same thing a ParameterError.
+The controller's ``name`` is its registry key.
 """
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .models import RobotModel
 
 
 @runtime_checkable
@@ -31,6 +41,12 @@ class Controller(Protocol):
 
     def update(self, t: float, q: np.ndarray, v: np.ndarray, q_d: np.ndarray, v_d: np.ndarray,
                a_d: np.ndarray) -> np.ndarray: ...
+
+
+class ControllerFactory(Protocol):
+    """Structural type of a registry factory (see the module docstring)."""
+
+    def __call__(self, robot: RobotModel, *, seed: int, **params: Any) -> Controller: ...
 
 
 class ControllerBase:
@@ -50,4 +66,4 @@ class ControllerBase:
         return {"name": self.name, "class": type(self).__name__}
 
 
-__all__ = ["Controller", "ControllerBase"]
+__all__ = ["Controller", "ControllerFactory", "ControllerBase"]

@@ -63,8 +63,7 @@ def _setup():
 
 def make_controller(case: str, nominal, seed: int = 0):
     """The controller of ``case`` (seed: the network's random input weights)."""
-    from .controller import HybridController
-    from .ctc import ComputedTorque
+    from .controllers import ComputedTorque, HybridController
 
     if case in ("ctc", "floor", "ctc_on_ref"):
         return ComputedTorque(nominal, Kp=100.0, Kv=50.0)

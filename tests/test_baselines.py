@@ -9,15 +9,11 @@ import pinocchio as pin
 import pytest
 
 import hybridctl as hc
-from hybridctl.baselines import (
-    PDGravity,
-    SlidingMode,
-    SlotineLi,
-    dynamic_parameters,
-    factor_ctc_gains,
-    home_inertia_diagonal,
-    slotine_li_regressor,
-)
+from hybridctl.controllers import make
+from hybridctl.controllers._common import home_inertia_diagonal
+from hybridctl.controllers.pd_gravity import PDGravity
+from hybridctl.controllers.sliding_mode import SlidingMode, factor_ctc_gains
+from hybridctl.controllers.slotine_li import SlotineLi, dynamic_parameters, slotine_li_regressor
 
 DT = 1e-3  # [s] control period of the simulated runs
 
@@ -131,11 +127,13 @@ def test_pd_gravity_default_gains_are_matched_to_ctc(two_link):
     np.testing.assert_allclose(Kv, 50 * M)
 
 
-def test_from_ctc_gains_reproduces_defaults(two_link):
-    """from_ctc_gains(model, 100, 50) gives each baseline's default gains; other CTC gains change them."""
-    for cls in (PDGravity, SlidingMode, SlotineLi):
-        assert cls.from_ctc_gains(two_link).describe() == cls(two_link).describe()
-    sl = SlotineLi.from_ctc_gains(two_link, Kp=[100.0, 64.0], Kv=[50.0, 20.0])
+def test_factories_reproduce_defaults(two_link):
+    """The registry factories with CTC gains 100, 50 give each baseline's default gains; other gains change them."""
+    for key, cls in (("pd", PDGravity), ("smc", SlidingMode), ("slotine_li", SlotineLi)):
+        assert make(key, two_link, Kp=100.0, Kv=50.0).describe() == cls(two_link).describe()
+        with pytest.warns(DeprecationWarning, match="from_ctc_gains"):
+            assert cls.from_ctc_gains(two_link).describe() == cls(two_link).describe()
+    sl = make("slotine_li", two_link, Kp=[100.0, 64.0], Kv=[50.0, 20.0])
     lam, kd = np.diag(sl.Lambda), np.diag(sl.KD) / home_inertia_diagonal(two_link)  # Λ, k_D [1/s]
     np.testing.assert_allclose(lam + kd, [50, 20])
     np.testing.assert_allclose(lam * kd, [100, 64])
@@ -310,14 +308,14 @@ def test_lyapunov_uses_the_true_inertia(two_link, two_link_mass2):
 #: q0 = q_d(0) + 0.1, v0 = 0, dt = 1 ms. Measured: PD+G 0.133 (no feed-forward: the error stays bounded,
 #: not zero), sliding mode 1.6e-5, Slotine–Li 0.144 (slow mode k_D ≈ 2.1 s⁻¹ and θ̂ drifting during the
 #: transient). Bounds about 1.5× those (6× for the sliding mode).
-TRACKING_BOUND = {"pd_gravity": 0.2, "sliding_mode": 1e-4, "slotine_li": 0.22}
+TRACKING_BOUND = {"pd": 0.2, "smc": 1e-4, "slotine_li": 0.22}
 
 
 @pytest.fixture(scope="module")
 def nominal_runs(two_link):
     ref = hc.trajectories.paper_two_link()
     q0 = ref(0.0)[0] + 0.1
-    ctrls = {"pd_gravity": PDGravity(two_link), "sliding_mode": SlidingMode(two_link),
+    ctrls = {"pd": PDGravity(two_link), "smc": SlidingMode(two_link),
              "slotine_li": SlotineLi(two_link)}
     return {k: hc.simulate(two_link, c, ref, 3.0, q0=q0, dt=DT) for k, c in ctrls.items()}
 
@@ -371,7 +369,7 @@ def test_lyapunov_non_increasing_on_perturbed_arm(two_link, two_link_mass2):
     (SlidingMode, {"Kp": -100.0}, hc.ParameterError, "Hurwitz"),
     (SlidingMode, {"Kp": 100.0, "Kv": 10.0}, hc.ParameterError, "complex roots"),
     (SlidingMode, {"Kp": [[100.0, 1.0], [1.0, 100.0]]}, hc.ParameterError, "diagonal"),
-    (SlidingMode, {"lam": 10.0}, hc.ParameterError, "root"),
+    (SlidingMode, {"Lambda": 10.0}, hc.ParameterError, "root"),
     (SlidingMode, {"k": -1.0}, hc.ParameterError, "switching gain"),
     (SlidingMode, {"phi": 0.0}, hc.ParameterError, "phi"),
     (SlidingMode, {"phi": [1.0, 1.0, 1.0]}, hc.ShapeError, "phi has shape"),

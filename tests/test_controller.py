@@ -9,7 +9,7 @@ import pinocchio as pin
 import pytest
 
 import hybridctl as hc
-from hybridctl.controller import PAPER_P, HybridController, PaperPWarning
+from hybridctl.controllers.hybrid import PAPER_P, HybridController, PaperPWarning
 from hybridctl.design import lmi_residual
 
 

@@ -7,7 +7,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import hybridctl as hc
-from hybridctl.network import Network, ProjectionLaw, bipolar_sigmoid, projection
+from hybridctl.controllers.network import Network, ProjectionLaw, bipolar_sigmoid, projection
 
 
 def test_bipolar_sigmoid_is_eq2():

@@ -1,0 +1,137 @@
+"""PD plus gravity compensation (Takegaki & Arimoto 1981), a baseline for the hybrid controller of Eq. (11):
+
+    τ = G0(q) − K_P e − K_D ė,   e = q ⊖ q_d,  ė = q̇ − q̇_d,
+
+gains in torque units, on the nominal model (continuous joints included: ``e = pin.difference(model, q_d, q)``).
+
+Equal bandwidth
+---------------
+The default gains are matched to computed torque, Eq. (8), with Kp = 100 s⁻², Kv = 50 s⁻¹ (the
+paper's gains): K_P = diag(M0(q_home)) Kp, K_D = diag(M0(q_home)) Kv [N·m/rad], [N·m·s/rad]
+(joint i alone, the others held, obeys M0_ii ë + K_D,i ė + K_P,i e = 0, i.e. ë + Kv ė + Kp e = 0).
+This is the classic decentralised tuning; it is equal bandwidth *per joint*, not for the coupled
+arm: on the two-link arm at q_home the modes of M0⁻¹ diag(M0) are 0.53 and 9.47 times the
+per-joint ones. ``PDGravity.matched_gains(model, coupled=True)`` gives K_P = M0(q_home) Kp,
+K_D = M0(q_home) Kv instead, whose linearisation at rest at q_home is exactly CTC's.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pinocchio as pin
+
+from .._validate import as_spd, as_vector, positive
+from ..models import RobotModel, as_robot_model
+from ..protocol import ControllerBase
+from ._common import (
+    CTC_KP,
+    CTC_KV,
+    check_keywords,
+    exclusive,
+    home_inertia_diagonal,
+    model_description,
+    symmetric_mass_matrix,
+)
+
+
+class PDGravity(ControllerBase):
+    """PD plus gravity compensation on the nominal model (Takegaki & Arimoto 1981):
+
+        τ = G0(q) − K_P e − K_D ė,   e = q ⊖ q_d,  ė = q̇ − q̇_d.
+
+    With symmetric positive definite K_P, K_D it makes a set point globally asymptotically stable
+    on the nominal plant (Takegaki & Arimoto, Theorem 1: V = ½ q̇ᵀ M q̇ + ½ eᵀ K_P e). For a moving
+    reference it has no feed-forward of M q̈_d + C q̇_d, so the tracking error stays bounded but
+    does not vanish.
+
+    Parameters
+    ----------
+    model:
+        Nominal RobotModel (or pinocchio.Model).
+    Kp:
+        Stiffness K_P [N·m/rad] (or [N/m]): scalar, (nv,) or symmetric positive definite (nv, nv).
+        Default diag(M0(q_home)) × 100 s⁻² (module docstring: equal bandwidth with CTC).
+    Kv:
+        Damping K_D [N·m·s/rad]: same forms. Default diag(M0(q_home)) × 50 s⁻¹.
+    """
+
+    name = "pd"
+
+    def __init__(self, model, Kp=None, Kv=None, **unknown):
+        check_keywords("PDGravity", PDGravity.__init__, unknown)
+        self.robot: RobotModel = as_robot_model(model)
+        self.model = self.robot.model
+        self.data = self.model.createData()
+        n = self.nv = self.model.nv
+        if Kp is None or Kv is None:
+            m_home = home_inertia_diagonal(self.robot)
+        self.Kp = as_spd(CTC_KP * m_home if Kp is None else Kp, n, "Kp")
+        self.Kv = as_spd(CTC_KV * m_home if Kv is None else Kv, n, "Kv")
+        self._last: dict = {}
+
+    @classmethod
+    def from_ctc_gains(cls, model, Kp=CTC_KP, Kv=CTC_KV, *, coupled=False, **kwargs) -> PDGravity:
+        """Deprecated: use ``make(model, Kp=Kp, Kv=Kv, coupled=coupled)`` (the registry factory ``"pd"``)."""
+        warnings.warn("PDGravity.from_ctc_gains is deprecated; use hybridctl.controllers.make('pd', robot, Kp=, Kv=)",
+                      DeprecationWarning, stacklevel=2)
+        K_P, K_D = cls.matched_gains(model, Kp, Kv, coupled=coupled)
+        return cls(model, Kp=K_P, Kv=K_D, **kwargs)
+
+    @staticmethod
+    def matched_gains(model, Kp=CTC_KP, Kv=CTC_KV, q=None, *, coupled=False) -> tuple[np.ndarray, np.ndarray]:
+        """Torque gains matched to CTC gains Kp [1/s²], Kv [1/s] (scalars) at ``q`` (default q_home).
+
+        ``coupled=False``: (diag(M0(q)) Kp, diag(M0(q)) Kv), each (nv,) (the default gains).
+        ``coupled=True``: (M0(q) Kp, M0(q) Kv), each (nv, nv) SPD: at rest at q the linearised
+        closed loop is then exactly CTC's ë + Kv ė + Kp e = 0.
+        """
+        robot = as_robot_model(model)
+        kp, kv = positive(Kp, "Kp"), positive(Kv, "Kv")
+        if coupled:
+            m = robot.model
+            q = robot.q_home if q is None else as_vector(q, m.nq, "q")
+            M = symmetric_mass_matrix(m, m.createData(), q)
+            return M * kp, M * kv
+        d = home_inertia_diagonal(robot, q)
+        return d * kp, d * kv
+
+    def update(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
+        """τ = G0(q) − K_P e − K_D ė, shape (nv,) [N·m]."""
+        e, edot = pin.difference(self.model, q_d, q), v - v_d
+        g = pin.computeGeneralizedGravity(self.model, self.data, q).copy()
+        fb = -(self.Kp @ e + self.Kv @ edot)
+        self._last = {"feedforward": g, "feedback": fb}
+        return g + fb
+
+    def parts(self) -> dict:
+        """``feedforward`` = G0(q) and ``feedback`` = −K_P e − K_D ė of the last update, each (nv,)."""
+        return dict(self._last)
+
+    def describe(self) -> dict:
+        """Name and gains, JSON-serialisable."""
+        return {"name": self.name, "class": type(self).__name__, "Kp": self.Kp.tolist(), "Kv": self.Kv.tolist(),
+                **model_description(self.robot)}
+
+
+def make(robot, *, seed: int = 0, Kp=None, Kv=None, KP=None, KD=None, coupled: bool = False, **unknown) -> PDGravity:
+    """Registry factory ``"pd"``: PD + gravity matched to the CTC gains Kp, Kv (scalars, default 100, 50).
+
+    ``KP``, ``KD``: the torque-unit gains themselves (then Kp, Kv must not be given); ``coupled``: see
+    :meth:`PDGravity.matched_gains`. ``seed`` is unused.
+    """
+    check_keywords("pd", make, unknown)
+    exclusive("pd", {"Kp": Kp, "Kv": Kv, "coupled": coupled or None, "KP": KP, "KD": KD},
+              ("Kp", "Kv", "coupled"), ("KP", "KD"))
+    if KP is not None or KD is not None:
+        return PDGravity(robot, Kp=KP, Kv=KD)
+    K_P, K_D = PDGravity.matched_gains(robot, CTC_KP if Kp is None else Kp, CTC_KV if Kv is None else Kv,
+                                       coupled=coupled)
+    return PDGravity(robot, Kp=K_P, Kv=K_D)
+
+
+#: The keywords that set what Kp, Kv would otherwise set (a preset's CTC gains are not passed with them).
+make.gain_keywords = ("KP", "KD")
+
+__all__ = ["PDGravity", "make"]

@@ -5,8 +5,17 @@ from __future__ import annotations
 import dataclasses
 
 from ._deprecated import moved
-from .controllers.hybrid import (PAPER, PAPER_P, TERMS, HybridConfig, HybridController, PaperPWarning,
-                                 designed_config, network_input, paper_config)
+from .controllers.hybrid import (
+    PAPER,
+    PAPER_P,
+    TERMS,
+    HybridConfig,
+    HybridController,
+    PaperPWarning,
+    designed_config,
+    network_input,
+    paper_config,
+)
 
 moved("hybridctl.controller", "hybridctl.controllers.hybrid")
 

@@ -1,4 +1,4 @@
-"""The controller registry: every entry builds, is named by its key, describes itself in JSON, and rejects bad keywords."""
+"""The controller registry: every entry builds, is named by its key, describes itself, rejects bad keywords."""
 
 from __future__ import annotations
 

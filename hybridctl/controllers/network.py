@@ -17,7 +17,7 @@ before the first layer, x̂ = (x_e − c) / s elementwise (c = 0, s = 1 reproduc
 the paper), so that every entry is O(1) whatever its unit.
 
 Adaptation (19):  Ẇ = −η Proj[W, E],  E = φ sᵀ (p×n),  s = B0ᵀ P x, with the
-smooth projection of Khalil (the paper's (4) corrected, DESIGN.md §2.5):
+smooth projection of Khalil (the paper's (4) corrected as below):
 
     Proj[W, E] = E                                   if ‖W‖²_F ≤ M_W or ⟨W, E⟩_F ≥ 0,
                = E − c(W) ⟨W, E⟩_F W / ‖W‖²_F,       c(W) = min(1, (‖W‖²_F − M_W) / δ), otherwise.

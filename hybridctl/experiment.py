@@ -21,9 +21,24 @@ from typing import Any
 
 import numpy as np
 
+from .controllers import REGISTRY
 from .controllers import make as make_controller
+from .errors import ParameterError
 from .models import RobotModel
 from .simulate import simulate
+
+
+def controller_keywords(name: str, params: dict, overrides: dict) -> dict:
+    """``params[name]`` with ``overrides`` on top; the given Kp, Kv are dropped when the overrides set the
+    gains another way (e.g. slotine_li's ``Lambda``), so they never conflict."""
+    if name not in REGISTRY:
+        raise ParameterError(f"unknown controller {name!r}; valid controllers are {sorted(REGISTRY)}")
+    kw = dict(params.get(name, {}))
+    if set(overrides) & set(getattr(REGISTRY[name], "gain_keywords", ())):
+        kw.pop("Kp", None)
+        kw.pop("Kv", None)
+    kw.update(overrides)
+    return kw
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,9 +61,8 @@ class Experiment:
         T_j = max over the reference of |τ_j| on the nominal model [N·m], (nv,), or None where the
         controllers' own defaults apply (the paper's arm).
     controller_params:
-        Keyword arguments every controller of this experiment gets by name (gains, the hybrid's
-        model error, switching function, terms): ``{controller name: {keyword: value}}``, with
-        ``"*"`` for all.
+        Keyword arguments each controller of this experiment gets (gains, the hybrid's model error,
+        switching function, terms, torque scale): ``{controller name: {keyword: value}}``.
     T, dt:
         Default horizon and control period [s].
     torque_limits:
@@ -74,17 +88,13 @@ class Experiment:
     measure: Any = None
     meta: dict = dataclasses.field(default_factory=dict)
 
-    def controller_kwargs(self, name: str) -> dict:
-        """The keywords controller ``name`` gets from this experiment (before user overrides)."""
-        kw = dict(self.controller_params.get("*", {}))
-        kw.update(self.controller_params.get(name, {}))
-        return kw
-
     def controller(self, name: str, *, seed: int = 0, **overrides):
-        """Controller ``name`` of :data:`hybridctl.controllers.REGISTRY` for this experiment's nominal arm."""
-        kw = self.controller_kwargs(name)
-        kw.update(overrides)
-        return make_controller(name, self.nominal, seed=seed, **kw)
+        """Controller ``name`` of :data:`hybridctl.controllers.REGISTRY` for this experiment's nominal arm.
+
+        It gets this experiment's ``controller_params[name]``, with ``overrides`` on top.
+        """
+        return make_controller(name, self.nominal, seed=seed,
+                               **controller_keywords(name, self.controller_params, overrides))
 
     def replace(self, **changes) -> Experiment:
         """A copy with some fields changed (e.g. ``actual=exp.nominal, disturbance=None`` for the floor)."""

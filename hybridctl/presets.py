@@ -199,22 +199,36 @@ class Preset:
         return np.maximum(T, 0.02 * float(T.max()))
 
     def controller_params(self, torque_scale=None) -> dict:
-        """Keywords each controller gets from this preset: ``{name: {...}}``, ``"*"`` for all (see Experiment)."""
-        from .controllers import ABLATIONS
+        """Keywords each controller gets from this preset, ``{name: {...}}`` (see Experiment.controller_params).
 
-        hybrid = {"model_error": self.model_error, "switch": self.switch, "terms": self.terms}
+        The CTC gains go to every controller but "hybrid_paper" (the paper's own gains); the hybrid and
+        its ablations also get the model error, switching function and torque scale, and the hybrid the
+        preset's terms (an ablation's terms are its definition).
+        """
+        from .controllers import ABLATIONS, NAMES
+
+        gains = {"Kp": self.Kp, "Kv": self.Kv}
+        hybrid = {**gains, "model_error": self.model_error, "switch": self.switch}
         if not self.paper and torque_scale is not None:
             hybrid["torque_scale"] = torque_scale
-        ablation = {k: v for k, v in hybrid.items() if k != "terms"}
-        return {"*": {"Kp": self.Kp, "Kv": self.Kv}, "hybrid": hybrid,
-                **{name: ablation for name in ABLATIONS}}
+        out = {name: dict(gains) for name in NAMES}
+        out.update({name: dict(hybrid) for name in ABLATIONS})
+        out["hybrid"] = {**hybrid, "terms": self.terms}
+        out["hybrid_paper"] = {}
+        return out
 
     def controller(self, name: str = "hybrid", model=None, *, seed: int = 0, **overrides):
         """A controller for this preset by name: "ctc", "hybrid", "hybrid_paper" (two-link only),
-        the ablations "ctc_nn", "ctc_hinf", "ctc_vsc", and the baselines "pd", "smc", "slotine_li"."""
-        from .controllers import make
+        the ablations "ctc_nn", "ctc_hinf", "ctc_vsc", and the baselines "pd", "smc", "slotine_li".
 
-        return make(name, model or self.nominal(), preset=self, seed=seed, **overrides)
+        For more than one controller, build the :meth:`experiment` once and use its ``controller``.
+        """
+        from .controllers import make
+        from .experiment import controller_keywords
+
+        model = model or self.nominal()
+        params = self.controller_params(None if self.paper else self.torque_scale(model))
+        return make(name, model, seed=seed, **controller_keywords(name, params, overrides))
 
     def initial_state(self, model=None, *, reference=None):
         """(q0, v0): on the reference (q_d(0), v_d(0)), or the paper's [2, 2] rad at rest."""

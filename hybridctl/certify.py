@@ -1,0 +1,813 @@
+r"""A robustness certificate for Theorem 1 from the arm's actual uncertainty: (10)–(13), (17), (24).
+
+Theorem 1 guarantees the H∞ tracking performance (24), ``∫‖x‖²_Q dt ≤ ρ² ∫‖M0⁻¹τ_d‖² dt + β``,
+when P satisfies (17) for an uncertainty structure ``[ΔA, ΔB] = D F [E_a, E_b]`` (Assumption 4)
+that *covers* the real model error. :func:`certify` builds that structure from a spread of
+physical parameters (link masses ±σ, centres of mass ±δ per axis, a payload 0 … m_p [kg] at a
+frame) instead of choosing it by hand, and answers "what does this controller guarantee for my arm?"
+
+What must be covered
+--------------------
+From (10)–(13), with X = M⁻¹ΔM (the ACTUAL M⁻¹, not M0⁻¹) and ΔC the Coriolis matrix
+(Christoffel form, Pinocchio's ``computeCoriolisMatrix``):
+
+    ΔA = [[0, 0], [X Kp, X Kv − M⁻¹ΔC]],      ΔB = [[0], [−X]].
+
+The proof of (30) bounds each cross term by its own completion of squares (x P ΔA x with μ, the
+τ̄ term with ξ, the u_h term with ζ), so ΔA and ΔB may use different F's, each with ‖F‖ ≤ 1.
+With a constant weight T = Tᵀ ≻ 0 (shape (n, n)) and the bounds, over the covered set,
+
+    b ≥ ‖T X T⁻¹‖₂,        c ≥ ‖T M⁻¹ΔC T⁻¹‖₂  [1/s],
+
+the structure (k = 2n channels, multipliers s > 0 and ε > 0)
+
+    D   = s [[0, 0], [T⁻¹, 0]]                                  (2n × 2n)
+    E_a = s⁻¹ [[√(1+ε) b T Kp, √(1+ε) b T Kv], [0, √(1+1/ε) c T]]   (2n × 2n)
+    E_b = s⁻¹ [[b T], [0]]                                        (2n × n)
+
+covers them: ‖T ΔA₂ z‖ ≤ b‖T(Kp z₁ + Kv z₂)‖ + c‖T z₂‖ and (α + β)² ≤ (1+ε)α² + (1+1/ε)β² give
+ΔA₂ᵀT²ΔA₂ ⪯ E_aᵀE_a·s², hence F_a = [T ΔA₂ E_a⁻¹; 0] with ‖F_a‖ ≤ 1; likewise
+F_b = [−T X E_b⁺; 0]. (ΔA₂ is the bottom block row.) With ξ, μ, ζ fixed, (17) depends on s
+and ε, so both are searched (the smallest feasible γ, then ρ, on a grid; exact Hamiltonian test
+of :func:`hybridctl.design.min_feasible_gamma`). T = M̄^{1/2}/‖M̄^{1/2}‖₂, M̄ the mean nominal
+inertia over the sampled states (``weight="inertia"``, default), or T = I (``weight="identity"``):
+the Euclidean norm overstates the inertia error (X has eigenvalues below 1 while ‖X‖₂ reaches 2.6
+on the Panda), the inertia-weighted one does not.
+
+How the bounds are obtained (what is exact, what is sampled)
+------------------------------------------------------------
+ΔM(q) and ΔC(q, q̇) are linear in the inertial parameters π (10 per body), obtained exactly from
+Pinocchio's regressor (``computeJointTorqueRegressor``: ΔM columns with a = unit vectors, v = 0,
+gravity off; ΔC columns by polarisation of the velocity term). The spread is a box of physical
+parameters per Pinocchio body (a joint's links merged): mass factor s_j ∈ [1−σ, 1+σ] on the
+body's whole inertia, CoM shift d_j ∈ [−δ, δ]³ in the joint frame (rotational inertia about the
+CoM scaled with the mass), payload 0 … m_p as a sphere (radius 0.05 m, as :func:`~hybridctl.perturb`)
+at the frame. Then ΔM = Σ_i p_i N_i(q) + O(δ²) exactly, with generators N_i for each mass factor,
+each CoM axis (its linear part, |p| ≤ (1+σ)δ) and the six entries of the CoM's second moment
+(|p| ≤ 2(1+σ) m_j δ²), and the payload.
+
+``cover="bound"`` (default) — **exact over the parameter box, at each sampled state**: the
+Loewner bounds ``ΔM_c − Σ r_i |N_i| ⪯ ΔM ⪯ ΔM_c + Σ r_i |N_i|`` (tight at the two extreme vertices
+for the mass and payload generators, which are ⪰ 0) give the eigenvalue range [l, u] of
+S = M0^{-1/2} ΔM M0^{-1/2}; since X = M0^{-1/2} (I+S)⁻¹S M0^{1/2} and s/(1+s) is increasing,
+``‖T X T⁻¹‖ ≤ max(|l|/(1+l), |u|/(1+u)) · ‖T M0^{-1/2}‖ ‖M0^{1/2} T⁻¹‖`` and
+``‖T M⁻¹ΔC T⁻¹‖ ≤ ‖T M0^{-1/2}‖ (1+l)⁻¹ (‖M0^{-1/2}ΔC_c T⁻¹‖ + Σ r_i ‖M0^{-1/2} K_i T⁻¹‖)``
+(triangle inequality over the generators K_i of ΔC). Conservative, never optimistic for the
+parameters. ``cover="sampled"``: the largest values of ‖T X T⁻¹‖, ‖T M⁻¹ΔC T⁻¹‖ over sampled
+plants (every vertex of the mass × payload box when there are at most 512, else random vertices,
+CoM at random corners, plus ``plants`` uniform interior points) — not a proof.
+**Sampled in both modes**: the states, ``states`` points (q_d(t) + e, v_d(t) + ė) with t uniform
+over the horizon and (e, ė) in the error box (half at its corners); the largest value found is
+multiplied by ``safety`` (default 1.1) to stand for the states in between. The guarantee is local:
+it holds while the run stays in the box |e_j| ≤ box.e, |ė_j| ≤ box.edot.
+
+Theorem 1 also needs Assumption 2 (κ bounds what the network misses; not checkable: W* is
+unknown), the sign premise sgn(B0ᵀPx) = sgn(BᵀPx) and sgn rather than sat; :func:`check_run`
+reports which of these a run meets and checks (24) with β's computable part x(0)ᵀPx(0) only
+(‖W̃(0)‖²/η is unknown and ≥ 0, so lhs ≤ the computable right side implies (24)).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import time
+
+import numpy as np
+import pinocchio as pin
+
+from . import design as _design
+from ._validate import as_matrix, as_spd, count, positive
+from .errors import FrameNotFoundError, InfeasibleDesign, ParameterError, ShapeError
+from .models import as_robot_model
+
+__all__ = ["Spread", "Box", "Cover", "Certificate", "certify", "cover_bounds", "structure", "check_run",
+           "lmi17_residual", "COVERS", "WEIGHTS"]
+
+COVERS = ("bound", "sampled")
+"""How the bounds b, c are obtained (module docstring)."""
+
+WEIGHTS = ("inertia", "identity")
+"""The weight T of the structure (module docstring)."""
+
+_PAYLOAD_RADIUS = 0.05  # [m], hybridctl.perturb's default
+_MAX_VERTICES = 512
+
+
+# --------------------------------------------------------------------------------------------------
+# Spread and box
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class Spread:
+    """The physical uncertainty: a box of parameters around the nominal arm.
+
+    Attributes
+    ----------
+    mass:
+        Relative ± spread σ of each body's mass (and its rotational inertia), e.g. 0.2 for ±20 %.
+    com:
+        CoM shift δ of each body, ±δ per axis in its joint frame [m].
+    payload:
+        Largest payload m_p [kg] (any mass in 0 … m_p), a sphere of radius 0.05 m.
+    payload_frame:
+        Frame the payload is attached to (needed when ``payload > 0``).
+    payload_com:
+        Payload centre in that frame [m], shape (3,).
+    """
+
+    mass: float = 0.0
+    com: float = 0.0
+    payload: float = 0.0
+    payload_frame: str | None = None
+    payload_com: tuple = (0.0, 0.0, 0.0)
+
+    def __post_init__(self):
+        positive(self.mass, "spread mass", allow_zero=True)
+        if self.mass >= 1:
+            raise ParameterError(f"spread mass must be in [0, 1) (a relative ± spread), got {self.mass!r}")
+        positive(self.com, "spread com [m]", allow_zero=True)
+        positive(self.payload, "spread payload [kg]", allow_zero=True)
+        if self.payload > 0 and not self.payload_frame:
+            raise ParameterError(f"a payload of {self.payload!r} kg needs a payload_frame (payload=M@frame)")
+        if np.shape(self.payload_com) != (3,):
+            raise ShapeError(f"payload_com has shape {np.shape(self.payload_com)}, expected (3,)")
+
+    def scaled(self, fraction: float) -> Spread:
+        """The spread with mass, CoM and payload all multiplied by ``fraction``."""
+        f = positive(fraction, "fraction", allow_zero=True)
+        return dataclasses.replace(self, mass=f * self.mass, com=f * self.com, payload=f * self.payload)
+
+    @classmethod
+    def parse(cls, text: str, *, payload_frame: str | None = None) -> Spread:
+        """``"mass=0.2,com=0.005,payload=1.2@frame"`` → Spread (missing keys are 0)."""
+        kw: dict = {"payload_frame": payload_frame}
+        for item in filter(None, (s.strip() for s in text.split(","))):
+            key, sep, value = item.partition("=")
+            if not sep or key.strip() not in ("mass", "com", "payload"):
+                raise ParameterError(f"spread item {item!r}: expected mass=X, com=X or payload=X[@frame]")
+            key = key.strip()
+            if key == "payload" and "@" in value:
+                value, kw["payload_frame"] = value.split("@", 1)
+            try:
+                kw[key] = float(value)
+            except ValueError:
+                raise ParameterError(f"spread item {item!r}: {value!r} is not a number") from None
+        return cls(**kw)
+
+    @classmethod
+    def from_preset(cls, preset) -> Spread:
+        """A preset's default perturbation as a spread (mass_spread, com_spread, its payload at ee_frame)."""
+        if preset.paper:
+            raise ParameterError(f"preset {preset.name!r} is the paper's fixed 2x/1.2x plant, not a spread; "
+                                 "give the spread explicitly")
+        m_p = preset.payload_fraction * preset.rated_payload
+        return cls(mass=preset.mass_spread, com=preset.com_spread, payload=m_p,
+                   payload_frame=preset.ee_frame if m_p > 0 else None)
+
+    def describe(self) -> str:
+        pay = f", payload 0-{self.payload:g} kg at {self.payload_frame}" if self.payload > 0 else ""
+        return f"masses ±{100 * self.mass:.4g} %, CoM ±{1000 * self.com:.4g} mm{pay}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Box:
+    """The error box the guarantee is local to: |e_j| ≤ e [rad], |ė_j| ≤ edot [rad/s]."""
+
+    e: float = 0.05
+    edot: float = 0.5
+
+    def __post_init__(self):
+        positive(self.e, "box e [rad]")
+        positive(self.edot, "box edot [rad/s]")
+
+
+# --------------------------------------------------------------------------------------------------
+# Linear parametrisation of ΔM and ΔC (regressor)
+# --------------------------------------------------------------------------------------------------
+
+
+class _Param:
+    """Generators of Δπ (10 per body) and their ranges for a unit spread (σ = δ = m_p = 1 scaled later)."""
+
+    def __init__(self, robot, spread: Spread):
+        m = robot.model
+        self.nb = m.njoints - 1
+        P = 10 * self.nb
+        self.pi0 = np.concatenate([m.inertias[j].toDynamicParameters() for j in range(1, m.njoints)])
+        gens, kinds = [], []
+        for j in range(1, m.njoints):
+            I = m.inertias[j]
+            g = np.zeros(P)
+            g[10 * (j - 1): 10 * j] = I.toDynamicParameters()
+            gens.append(g)
+            kinds.append(("mass", j))
+            for a in range(3):  # linear part of a CoM shift along axis a (per metre, times the mass)
+                d = np.zeros(3)
+                d[a] = 1e-3
+                plus = pin.Inertia(I.mass, I.lever + d, I.inertia).toDynamicParameters()
+                minus = pin.Inertia(I.mass, I.lever - d, I.inertia).toDynamicParameters()
+                g = np.zeros(P)
+                g[10 * (j - 1): 10 * j] = (plus - minus) / 2e-3
+                gens.append(g)
+                kinds.append(("com", j))
+            for k in (4, 5, 6, 7, 8, 9):  # second moment m(|d|²I − ddᵀ): one generator per entry
+                g = np.zeros(P)
+                g[10 * (j - 1) + k] = 1.0
+                gens.append(g)
+                kinds.append(("com2", j))
+        if spread.payload > 0:
+            try:
+                fid = m.getFrameId(spread.payload_frame)
+            except Exception:  # noqa: BLE001 - pinocchio raises different types across versions
+                fid = m.nframes
+            if fid >= m.nframes:
+                raise FrameNotFoundError(f"payload frame {spread.payload_frame!r} is not a frame of {robot.name!r}")
+            fr = m.frames[fid]
+            if fr.parentJoint == 0:
+                raise ParameterError(f"payload frame {spread.payload_frame!r} is fixed to the base: it moves nothing")
+            Ip = fr.placement.act(pin.Inertia(1.0, np.asarray(spread.payload_com, float),
+                                              0.4 * _PAYLOAD_RADIUS**2 * np.eye(3)))
+            g = np.zeros(P)
+            g[10 * (fr.parentJoint - 1): 10 * fr.parentJoint] = Ip.toDynamicParameters()
+            gens.append(g)
+            kinds.append(("payload", fr.parentJoint))
+            self.payload_joint, self.payload_pi = fr.parentJoint, Ip.toDynamicParameters()
+        self.G = np.array(gens).T  # (P, ngen)
+        self.kinds = kinds
+        self.masses = np.array([m.inertias[j].mass for j in range(1, m.njoints)])
+
+    def ranges(self, spread: Spread) -> tuple[np.ndarray, np.ndarray]:
+        """(centre, half-width) of each generator's coefficient for ``spread``."""
+        c, r = [], []
+        s_hi = 1.0 + spread.mass
+        for kind, j in self.kinds:
+            if kind == "mass":
+                c.append(0.0)
+                r.append(spread.mass)
+            elif kind == "com":
+                c.append(0.0)
+                r.append(s_hi * self.masses[j - 1] * spread.com)
+            elif kind == "com2":
+                c.append(0.0)
+                r.append(2.0 * s_hi * self.masses[j - 1] * spread.com**2)
+            else:
+                c.append(0.5 * spread.payload)
+                r.append(0.5 * spread.payload)
+        return np.array(c), np.array(r)
+
+    def sample(self, spread: Spread, u: dict) -> np.ndarray:
+        """Δπ of one plant from unit draws ``u`` (mass (nb,) in [−1, 1], com (nb, 3), payload in [0, 1])."""
+        dpi = np.zeros_like(self.pi0)
+        for j in range(1, self.nb + 1):
+            sl = slice(10 * (j - 1), 10 * j)
+            s = 1.0 + spread.mass * u["mass"][j - 1]
+            I = pin.Inertia.FromDynamicParameters(self.pi0[sl])
+            new = pin.Inertia(s * I.mass, I.lever + spread.com * u["com"][j - 1], s * I.inertia)
+            dpi[sl] = new.toDynamicParameters() - self.pi0[sl]
+        if spread.payload > 0:
+            j = self.payload_joint
+            dpi[10 * (j - 1): 10 * j] += spread.payload * u["payload"] * self.payload_pi
+        return dpi
+
+
+def _regressors(model, data, q, v) -> tuple[np.ndarray, np.ndarray]:
+    """YM (n, n, P), YC (n, n, P) with M(q) = YM π (armature excluded) and C(q, v) = YC π (gravity off)."""
+    n = model.nv
+    z = np.zeros(n)
+    eye = np.eye(n)
+    reg = pin.computeJointTorqueRegressor
+    YM = np.stack([reg(model, data, q, z, eye[k]).copy() for k in range(n)], axis=1)
+    Yv = reg(model, data, q, v, z).copy()
+    YC = np.stack([0.5 * (reg(model, data, q, v + eye[k], z) - Yv - reg(model, data, q, eye[k], z))
+                   for k in range(n)], axis=1)
+    return YM, YC
+
+
+# --------------------------------------------------------------------------------------------------
+# Cover: the bounds b, c
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Cover:
+    """Bounds b ≥ ‖T X T⁻¹‖, c ≥ ‖T M⁻¹ΔC T⁻¹‖ [1/s] over a spread, and how they were obtained.
+
+    ``b``, ``c`` are what the structure uses (the chosen mode's maximum × ``safety``); ``bound_b``,
+    ``bound_c`` the exact-over-parameters bounds and ``sampled_b``, ``sampled_c`` the sampled
+    maxima (both before the safety factor), ``euclid_b``, ``euclid_c`` the sampled ‖X‖₂ and
+    ‖M⁻¹ΔC‖₂ (T = I), ``min_eig`` the smallest eigenvalue of M0^{-1/2}ΔM M0^{-1/2} (exact over
+    the parameters; > −1 means every covered M is positive definite).
+    """
+
+    spread: Spread
+    mode: str
+    weight: str
+    T: np.ndarray
+    b: float
+    c: float
+    bound_b: float
+    bound_c: float
+    sampled_b: float
+    sampled_c: float
+    euclid_b: float
+    euclid_c: float
+    min_eig: float
+    safety: float
+    n_states: int
+    n_vertices: int
+    n_interior: int
+    vertices_exhaustive: bool
+
+    def describe(self) -> str:
+        how = ("exact over the parameter box (Loewner bounds at its extreme vertices, triangle inequality "
+               "for the CoM and Coriolis generators)" if self.mode == "bound" else
+               f"sampled: {self.n_vertices} {'(all) ' if self.vertices_exhaustive else ''}vertices of the "
+               f"mass x payload box + {self.n_interior} interior plants")
+        return (f"b = {self.b:.4g}, c = {self.c:.4g} 1/s ({how}; at {self.n_states} sampled states, "
+                f"x {self.safety:g} safety for the states in between)")
+
+
+class _StateData:
+    """Per-state quantities that do not depend on the spread's size (computed once)."""
+
+    def __init__(self, robot, param: _Param, reference, horizon: float, box: Box, states: int, rng):
+        m = robot.model.copy()
+        m.gravity.linear[:] = 0.0
+        d = m.createData()
+        n = m.nv
+        arm = np.diag(np.asarray(robot.model.armature, dtype=float))
+        self.M0, self.YM, self.YC = [], [], []
+        for k, t in enumerate(rng.uniform(0.0, horizon, states)):
+            q_d, v_d, _ = reference(float(t))
+            corner = k % 2 == 0
+            e = box.e * (rng.choice([-1.0, 1.0], n) if corner else rng.uniform(-1, 1, n))
+            ed = box.edot * (rng.choice([-1.0, 1.0], n) if corner else rng.uniform(-1, 1, n))
+            q = pin.integrate(robot.model, np.asarray(q_d, float), e)
+            YM, YC = _regressors(m, d, q, np.asarray(v_d, float) + ed)
+            self.M0.append(YM @ param.pi0 + arm)
+            self.YM.append(YM)
+            self.YC.append(YC)
+        self.N = [YM @ param.G for YM in self.YM]  # ΔM generators (n, n, ngen)
+        self.K = [YC @ param.G for YC in self.YC]
+        Mbar = np.mean(self.M0, axis=0)
+        w, V = np.linalg.eigh(0.5 * (Mbar + Mbar.T))
+        Th = V @ np.diag(np.sqrt(w)) @ V.T
+        self.T_inertia = Th / np.linalg.norm(Th, 2)
+        self.Mh, self.Mhi = [], []
+        for M0 in self.M0:
+            w, V = np.linalg.eigh(0.5 * (M0 + M0.T))
+            self.Mh.append(V @ np.diag(np.sqrt(w)) @ V.T)
+            self.Mhi.append(V @ np.diag(1.0 / np.sqrt(w)) @ V.T)
+
+
+def _absm(A: np.ndarray) -> np.ndarray:
+    w, V = np.linalg.eigh(0.5 * (A + A.T))
+    return (V * np.abs(w)) @ V.T
+
+
+def _bounds_exact(sd: _StateData, param: _Param, spread: Spread, T: np.ndarray) -> tuple[float, float, float]:
+    """(b, c, min eigenvalue of S) exact over the parameter box at the sampled states (module docstring)."""
+    centre, half = param.ranges(spread)
+    Ti = np.linalg.inv(T)
+    b = c = 0.0
+    lmin = math.inf
+    for k in range(len(sd.M0)):
+        N, K, Mhi, Mh = sd.N[k], sd.K[k], sd.Mhi[k], sd.Mh[k]
+        dMc = N @ centre
+        rad = sum(r * _absm(N[:, :, i]) for i, r in enumerate(half) if r > 0) if np.any(half > 0) else 0 * dMc
+        lo = np.linalg.eigvalsh(Mhi @ (dMc - rad) @ Mhi).min()
+        hi = np.linalg.eigvalsh(Mhi @ (dMc + rad) @ Mhi).max()
+        lmin = min(lmin, lo)
+        if lo <= -1.0:
+            return math.inf, math.inf, lmin
+        z = max(abs(lo) / (1 + lo), abs(hi) / (1 + hi))
+        tm, mt = np.linalg.norm(T @ Mhi, 2), np.linalg.norm(Mh @ Ti, 2)
+        b = max(b, z * tm * mt)
+        cc = np.linalg.norm(Mhi @ (K @ centre) @ Ti, 2) + sum(
+            r * np.linalg.norm(Mhi @ K[:, :, i] @ Ti, 2) for i, r in enumerate(half) if r > 0)
+        c = max(c, tm / (1 + lo) * cc)
+    return b, c, lmin
+
+
+def _unit_plants(param: _Param, plants: int, rng) -> tuple[list[dict], int, bool]:
+    """Unit draws: vertices of the mass × payload box (all if ≤ 512), then ``plants`` interior points."""
+    nb = param.nb
+    has_pay = any(k == "payload" for k, _ in param.kinds)
+    dim = nb + (1 if has_pay else 0)
+    if 2**dim <= _MAX_VERTICES:
+        signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * dim, indexing="ij")).reshape(dim, -1).T
+        exhaustive = True
+    else:
+        signs = rng.choice([-1.0, 1.0], size=(_MAX_VERTICES, dim))
+        exhaustive = False
+    out = []
+    for sv in signs:
+        out.append({"mass": sv[:nb], "com": rng.choice([-1.0, 1.0], size=(nb, 3)),
+                    "payload": 0.5 * (1 + sv[nb]) if has_pay else 0.0})
+    n_vert = len(out)
+    for _ in range(plants):
+        out.append({"mass": rng.uniform(-1, 1, nb), "com": rng.uniform(-1, 1, (nb, 3)),
+                    "payload": rng.uniform(0, 1)})
+    return out, n_vert, exhaustive
+
+
+def _bounds_sampled(sd: _StateData, param: _Param, spread: Spread, units, T) -> tuple[float, float, float, float]:
+    """Sampled maxima of ‖T X T⁻¹‖, ‖T M⁻¹ΔC T⁻¹‖, ‖X‖, ‖M⁻¹ΔC‖ over plants × states."""
+    Ti = np.linalg.inv(T)
+    dpis = np.array([param.sample(spread, u) for u in units])  # (nplants, P)
+    b = c = eb = ec = 0.0
+    for k in range(len(sd.M0)):
+        dM = np.einsum("ijp,sp->sij", sd.YM[k], dpis)
+        dC = np.einsum("ijp,sp->sij", sd.YC[k], dpis)
+        M = sd.M0[k][None] + dM
+        X = np.linalg.solve(M, dM)
+        Y = np.linalg.solve(M, dC)
+        b = max(b, np.linalg.norm(T @ X @ Ti, 2, axis=(1, 2)).max())
+        c = max(c, np.linalg.norm(T @ Y @ Ti, 2, axis=(1, 2)).max())
+        eb = max(eb, np.linalg.norm(X, 2, axis=(1, 2)).max())
+        ec = max(ec, np.linalg.norm(Y, 2, axis=(1, 2)).max())
+    return b, c, eb, ec
+
+
+class _Coverer:
+    """Computes :class:`Cover` for any fraction of a spread, reusing the per-state data and the draws."""
+
+    def __init__(self, robot, spread, reference, horizon, box, *, states, plants, seed, weight, mode, safety):
+        if mode not in COVERS:
+            raise ParameterError(f"cover must be one of {COVERS}, got {mode!r}")
+        if weight not in WEIGHTS:
+            raise ParameterError(f"weight must be one of {WEIGHTS}, got {weight!r}")
+        rng = np.random.default_rng(seed)
+        self.spread, self.mode, self.weight, self.safety = spread, mode, weight, safety
+        self.param = _Param(robot, spread)
+        self.sd = _StateData(robot, self.param, reference, horizon, box, states, rng)
+        self.units, self.n_vert, self.exhaustive = _unit_plants(self.param, plants, rng)
+        self.T = self.sd.T_inertia if weight == "inertia" else np.eye(robot.nv)
+
+    def __call__(self, fraction: float) -> Cover:
+        sp = self.spread.scaled(fraction)
+        bb, bc, lmin = _bounds_exact(self.sd, self.param, sp, self.T)
+        sb, sc, eb, ec = _bounds_sampled(self.sd, self.param, sp, self.units, self.T)
+        b, c = (bb, bc) if self.mode == "bound" else (sb, sc)
+        return Cover(spread=sp, mode=self.mode, weight=self.weight, T=self.T, b=self.safety * b,
+                     c=self.safety * c, bound_b=bb, bound_c=bc, sampled_b=sb, sampled_c=sc, euclid_b=eb,
+                     euclid_c=ec, min_eig=lmin, safety=self.safety, n_states=len(self.sd.M0),
+                     n_vertices=self.n_vert, n_interior=len(self.units) - self.n_vert,
+                     vertices_exhaustive=self.exhaustive)
+
+
+def cover_bounds(nominal, spread: Spread, reference, *, horizon: float = 10.0, box: Box = Box(), states: int = 25,
+                 plants: int = 200, seed: int = 0, weight: str = "inertia", cover: str = "bound",
+                 safety: float = 1.1) -> Cover:
+    """The bounds b, c of the module docstring for ``spread`` around ``nominal`` along ``reference``.
+
+    Parameters
+    ----------
+    nominal:
+        The nominal RobotModel (or pinocchio.Model).
+    spread:
+        A :class:`Spread`.
+    reference:
+        ``ref(t) -> (q_d, v_d, a_d)``; states are sampled for t in [0, horizon] [s].
+    box:
+        The error box (:class:`Box`).
+    states, plants, seed:
+        Number of sampled states, of interior plants (``cover="sampled"``), and the seed.
+    weight, cover, safety:
+        See :data:`WEIGHTS`, :data:`COVERS`; ``safety`` ≥ 1 multiplies the maxima (states in between).
+    """
+    robot = as_robot_model(nominal)
+    return _Coverer(robot, spread, reference, positive(horizon, "horizon"), box, states=count(states, "states"),
+                    plants=count(plants, "plants", minimum=0), seed=seed, weight=weight, mode=cover,
+                    safety=_safety(safety))(1.0)
+
+
+def _safety(value) -> float:
+    v = positive(value, "safety")
+    if v < 1:
+        raise ParameterError(f"safety must be >= 1 (it multiplies the sampled maxima), got {value!r}")
+    return v
+
+
+# --------------------------------------------------------------------------------------------------
+# Structure and (17)
+# --------------------------------------------------------------------------------------------------
+
+
+def structure(b: float, c: float, T, Kp, Kv, *, scale: float = 1.0, eps: float = 1.0):
+    """(D, E_a, E_b) of the module docstring for bounds b, c, weight T (n, n), multipliers s and ε.
+
+    Shapes (2n, 2n), (2n, 2n), (2n, n).
+    """
+    T = np.asarray(T, dtype=float)
+    n = T.shape[0]
+    Kp, Kv = as_matrix(Kp, n, "Kp"), as_matrix(Kv, n, "Kv")
+    s, eps = positive(scale, "scale"), positive(eps, "eps")
+    Z = np.zeros((n, n))
+    D = s * np.block([[Z, Z], [np.linalg.inv(T), Z]])
+    ka, kc = math.sqrt(1 + eps) * b, math.sqrt(1 + 1 / eps) * c
+    Ea = np.block([[ka * T @ Kp, ka * T @ Kv], [Z, kc * T]]) / s
+    Eb = np.vstack([b * T, Z]) / s
+    return D, Ea, Eb
+
+
+def lmi17_residual(P, *, Kp, Kv, Q, R, D, Ea, Eb, gamma, xi, mu, zeta) -> float:
+    """λ_max of the left side of (17), written out term by term in numpy (independent of design.py)."""
+    P = np.asarray(P, dtype=float)
+    n = P.shape[0] // 2
+    Kp, Kv = as_matrix(Kp, n, "Kp"), as_matrix(Kv, n, "Kv")
+    A0 = np.block([[np.zeros((n, n)), np.eye(n)], [-Kp, -Kv]])
+    B0 = np.vstack([np.zeros((n, n)), np.eye(n)])
+    Q, Ri = as_spd(Q, 2 * n, "Q"), np.linalg.inv(as_spd(R, n, "R"))
+    PB, PD = P @ B0, P @ D
+    L = (P @ A0 + A0.T @ P + Q + PB @ (np.eye(n) / gamma**2 - 2 * Ri) @ PB.T + (xi**-2 + mu**2) * PD @ PD.T
+         + Ea.T @ Ea / mu**2 + zeta**2 * PB @ Ri @ Eb.T @ Eb @ Ri @ PB.T + PD @ PD.T / zeta**2)
+    return float(np.linalg.eigvalsh(0.5 * (L + L.T)).max())
+
+
+_SCALES = np.geomspace(0.05, 20.0, 13)
+_EPS = (0.25, 1.0, 4.0)
+
+
+def _best_structure(cov: Cover, Kp, Kv, Q, R, xi, mu, zeta, headroom) -> dict | None:
+    """The multipliers (s, ε) minimising ρ at γ = headroom·γ_min; None if (17) fails for all of them."""
+    n = cov.T.shape[0]
+    best = None
+    for s in _SCALES:
+        for eps in _EPS:
+            D, Ea, Eb = structure(cov.b, cov.c, cov.T, Kp, Kv, scale=s, eps=eps)
+            g = _design.min_feasible_gamma(n=n, Kp=Kp, Kv=Kv, Q=Q, R=R, D=D, Ea=Ea, Eb=Eb, xi=xi, mu=mu,
+                                           zeta=zeta, method="riccati")
+            if not math.isfinite(g):
+                continue
+            gamma = max(headroom * g, 1e-3)
+            rho = _design.attenuation_level(gamma, xi, Eb)
+            if best is None or rho < best["rho"]:
+                best = dict(scale=float(s), eps=eps, gamma_min=g, gamma=gamma, rho=rho, D=D, Ea=Ea, Eb=Eb)
+    return best
+
+
+# --------------------------------------------------------------------------------------------------
+# Certificate
+# --------------------------------------------------------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class Certificate:
+    """What Theorem 1 guarantees for a spread, gains and error box: (17) solved for a covering structure.
+
+    ``certified`` is True when (17) holds for the whole ``spread``; otherwise ``fraction`` is the
+    largest certified fraction λ (masses, CoM and payload all scaled by λ, cover recomputed at each λ)
+    and every field describes the certificate at ``certified_spread`` = λ·spread (``P`` None if λ = 0).
+    """
+
+    robot: str
+    spread: Spread
+    certified_spread: Spread
+    certified: bool
+    fraction: float
+    box: Box
+    Kp: np.ndarray
+    Kv: np.ndarray
+    Q: np.ndarray
+    R: np.ndarray
+    gamma: float | None
+    xi: float
+    mu: float
+    zeta: float
+    scale: float | None
+    eps: float | None
+    D: np.ndarray | None
+    Ea: np.ndarray | None
+    Eb: np.ndarray | None
+    P: np.ndarray | None
+    residual: float | None
+    rho: float | None
+    cover: Cover | None
+    full_cover: Cover
+    closest: tuple
+    nominal: object = dataclasses.field(repr=False, default=None)
+    solve_time: float = 0.0
+
+    def lmi_params(self) -> dict:
+        """Keywords of (17) (``hybridctl.design`` / :func:`lmi17_residual`) for this certificate."""
+        return dict(Kp=self.Kp, Kv=self.Kv, Q=self.Q, R=self.R, D=self.D, Ea=self.Ea, Eb=self.Eb,
+                    gamma=self.gamma, xi=self.xi, mu=self.mu, zeta=self.zeta)
+
+    def controller_keywords(self) -> dict:
+        """What ``HybridController(nominal, **kw)`` needs to run under this certificate (sgn switching)."""
+        if self.P is None:
+            raise InfeasibleDesign(f"no certificate for {self.robot!r}: (17) fails even for a tiny fraction of the "
+                                   "spread; there is no P to run with")
+        return dict(self.lmi_params(), P=self.P, switch="sign")
+
+    def report(self) -> str:
+        """A human-readable report."""
+        return _report(self)
+
+
+def certify(nominal, spread: Spread, reference, gains=(100.0, 20.0), *, box: Box = Box(), horizon: float = 10.0,
+            Q=20.0, R=3.0, xi: float = 1.0, mu: float = 3.0, zeta: float = 3.0, cover: str = "bound",
+            weight: str = "inertia", states: int = 25, plants: int = 200, seed: int = 0, safety: float = 1.1,
+            headroom: float = 1.25, try_gains=((100.0, 20.0), (400.0, 40.0), (900.0, 60.0), (2500.0, 100.0)),
+            tol: float = 0.01) -> Certificate:
+    """Certify Theorem 1's guarantee (24) for a spread of the arm's parameters (module docstring).
+
+    Parameters
+    ----------
+    nominal:
+        The nominal RobotModel.
+    spread:
+        The physical uncertainty, a :class:`Spread`.
+    reference:
+        ``ref(t) -> (q_d, v_d, a_d)``: the states covered are the reference ± the box, t ∈ [0, horizon].
+    gains:
+        (Kp, Kv) of the CTC (8): scalars, per-joint vectors or (n, n).
+    box:
+        The error box (:class:`Box`, default |e| ≤ 0.05 rad, |ė| ≤ 0.5 rad/s).
+    Q, R, xi, mu, zeta:
+        The weights and the fixed multipliers of (17) (default Q = 20 I, R = 3 I, ξ = 1, μ = ζ = 3).
+    cover, weight, states, plants, seed, safety:
+        How the bounds are obtained, see :func:`cover_bounds`.
+    headroom:
+        γ = headroom × γ_min (> 1, so that P is strictly inside (17)).
+    try_gains:
+        When the spread is not certifiable, the other (Kp, Kv) also tried for ``closest``.
+    tol:
+        Absolute accuracy of the certified fraction (bisection).
+
+    Returns
+    -------
+    Certificate
+
+    Raises
+    ------
+    ParameterError, ShapeError, FrameNotFoundError
+        Invalid spread, gains or options.
+    """
+    t0 = time.perf_counter()
+    robot = as_robot_model(nominal)
+    n = robot.nv
+    if not isinstance(spread, Spread):
+        raise ParameterError(f"spread must be a hybridctl.certify.Spread, got {type(spread).__name__}")
+    Kp, Kv = _gains(gains, n)
+    Q, R = as_spd(Q, 2 * n, "Q"), as_spd(R, n, "R")
+    xi, mu, zeta = positive(xi, "xi"), positive(mu, "mu"), positive(zeta, "zeta")
+    headroom = positive(headroom, "headroom")
+    if headroom <= 1:
+        raise ParameterError(f"headroom must be > 1 (gamma = headroom * gamma_min), got {headroom!r}")
+    coverer = _Coverer(robot, spread, reference, positive(horizon, "horizon"), box, states=count(states, "states"),
+                       plants=count(plants, "plants", minimum=0), seed=seed, weight=weight, mode=cover,
+                       safety=_safety(safety))
+    lmi = (Q, R, xi, mu, zeta, headroom)
+    full = coverer(1.0)
+    best = _best_structure(full, Kp, Kv, *lmi)
+    fraction, cov = 1.0, full
+    closest: tuple = ()
+    if best is None:
+        fraction, cov, best = _largest_fraction(coverer, Kp, Kv, lmi, positive(tol, "tol"))
+        closest = tuple(_closest(coverer, full, g, n, lmi, tol) for g in [gains, *try_gains])
+    return _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, full, best, closest,
+                        time.perf_counter() - t0)
+
+
+def _gains(gains, n):
+    try:
+        Kp, Kv = gains
+    except (TypeError, ValueError):
+        raise ParameterError(f"gains must be a pair (Kp, Kv), got {gains!r}") from None
+    return as_matrix(Kp, n, "Kp"), as_matrix(Kv, n, "Kv")
+
+
+def _largest_fraction(coverer, Kp, Kv, lmi, tol):
+    """Bisection on λ ∈ [0, 1] for the largest fraction of the spread with a feasible structure."""
+    lo, hi, lo_data = 0.0, 1.0, (None, None)
+    while hi - lo > tol:
+        mid = 0.5 * (lo + hi)
+        cov = coverer(mid)
+        best = _best_structure(cov, Kp, Kv, *lmi) if math.isfinite(cov.b) else None
+        if best is None:
+            hi = mid
+        else:
+            lo, lo_data = mid, (cov, best)
+    return lo, lo_data[0], lo_data[1]
+
+
+def _closest(coverer, full: Cover, gains, n, lmi, tol) -> dict:
+    """For one (Kp, Kv): the largest certified fraction (coarse bisection)."""
+    Kp, Kv = _gains(gains, n)
+    frac, cov, best = _largest_fraction(coverer, Kp, Kv, lmi, max(tol, 0.02))
+    return {"Kp": np.diag(Kp).tolist(), "Kv": np.diag(Kv).tolist(), "fraction": frac,
+            "rho": None if best is None else best["rho"]}
+
+
+def _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, full, best, closest, dt):
+    common = dict(robot=robot.name, spread=spread, box=box, Kp=Kp, Kv=Kv, Q=Q, R=R, xi=xi, mu=mu, zeta=zeta,
+                  full_cover=full, closest=closest, nominal=robot)
+    if best is None:
+        return Certificate(certified_spread=spread.scaled(0.0), certified=False, fraction=0.0, gamma=None,
+                           scale=None, eps=None, D=None, Ea=None, Eb=None, P=None, residual=None, rho=None,
+                           cover=None, solve_time=dt, **common)
+    d = _design.design_hinf(n=robot.nv, Kp=Kp, Kv=Kv, Q=Q, R=R, D=best["D"], Ea=best["Ea"], Eb=best["Eb"],
+                            gamma=best["gamma"], xi=xi, mu=mu, zeta=zeta, objective="margin")
+    residual = lmi17_residual(d.P, Kp=Kp, Kv=Kv, Q=Q, R=R, D=best["D"], Ea=best["Ea"], Eb=best["Eb"],
+                              gamma=best["gamma"], xi=xi, mu=mu, zeta=zeta)
+    if residual > 0 or np.linalg.eigvalsh(d.P).min() <= 0:
+        raise InfeasibleDesign(f"the P returned for (17) fails the numpy check of certify (residual {residual:.3g})")
+    return Certificate(certified_spread=cov.spread, certified=fraction >= 1.0, fraction=fraction,
+                       gamma=best["gamma"], scale=best["scale"], eps=best["eps"], D=best["D"], Ea=best["Ea"],
+                       Eb=best["Eb"], P=d.P, residual=residual, rho=best["rho"], cover=cov, solve_time=dt, **common)
+
+
+def _report(c: Certificate) -> str:
+    lines = [f"Robustness certificate for {c.robot} (Theorem 1, inequality (24))",
+             f"  spread asked: {c.spread.describe()}",
+             f"  gains: Kp = {np.diag(c.Kp).round(4).tolist()}, Kv = {np.diag(c.Kv).round(4).tolist()}",
+             f"  error box: |e| <= {c.box.e:g} rad, |edot| <= {c.box.edot:g} rad/s (the guarantee is local)",
+             f"  at the full spread: {c.full_cover.describe()}",
+             f"    Euclidean (T = I, sampled): ||M^-1 dM|| = {c.full_cover.euclid_b:.3g}, "
+             f"||M^-1 dC|| = {c.full_cover.euclid_c:.3g} 1/s; min eig of M0^-1/2 dM M0^-1/2 = "
+             f"{c.full_cover.min_eig:.3g}"]
+    if c.certified:
+        lines.append("  CERTIFIED for the whole spread.")
+    else:
+        lines.append("  NOT certifiable for the whole spread: (17) is infeasible for every gamma and every "
+                     "multiplier tried.")
+        lines.append(f"  largest certified fraction: {c.fraction:.3g} ({c.certified_spread.describe()})")
+    if c.P is not None:
+        lines += [f"  certified: {c.cover.describe()}",
+                  f"  (17): gamma = {c.gamma:.4g}, xi = {c.xi:g}, mu = {c.mu:g}, zeta = {c.zeta:g}, multipliers "
+                  f"s = {c.scale:.4g}, eps = {c.eps:g}; residual (numpy) = {c.residual:.3g}",
+                  f"  guarantee: int ||x||_Q^2 dt <= rho^2 int ||M0^-1 tau_d||^2 dt + beta, rho = {c.rho:.4g}, "
+                  f"Q = {np.diag(c.Q).round(4).tolist()}",
+                  "  while the run stays in the box, with sgn switching, the sign premise and Assumption 2 "
+                  "(check a run with hybridctl.certify.check_run)"]
+    for g in c.closest:
+        rho = "" if g["rho"] is None else f", rho = {g['rho']:.3g}"
+        lines.append(f"  gains Kp = {g['Kp'][0]:g}, Kv = {g['Kv'][0]:g}: largest fraction {g['fraction']:.3g}{rho}")
+    return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------------
+# Checking (24) on a run
+# --------------------------------------------------------------------------------------------------
+
+
+def check_run(cert: Certificate, result, *, actual=None) -> dict:
+    """Check (24) on one SimResult run under ``cert``, and say which premises the run meets.
+
+    Parameters
+    ----------
+    cert:
+        The :class:`Certificate` (its P, Q, ρ; its nominal model for M0⁻¹τ_d).
+    result:
+        A :class:`~hybridctl.results.SimResult` of a controller built with ``cert.controller_keywords()``.
+    actual:
+        The actual RobotModel, for the sign premise sgn(s) = sgn(M⁻¹s) (default: rebuilt from the result).
+
+    Returns
+    -------
+    dict
+        ``lhs`` = ∫xᵀQx dt, ``rhs`` = ρ²∫‖M0⁻¹τ_d‖²dt + x(0)ᵀPx(0) (β's computable part), ``holds``
+        (lhs ≤ rhs), ``in_box`` (every sample inside the box), ``initial_in_box``, ``max_abs_e``,
+        ``max_abs_edot``, ``sign_switching`` (the controller used sgn), ``sign_premise`` (fraction of
+        control instants with sgn(s) = sgn(M⁻¹s)), ``assumption2`` (None: not checkable, W* unknown),
+        ``premises_held`` (all checkable premises met) and ``covered`` (premises held and in the box: (24)
+        is guaranteed for this run if its plant is in the certified set and Assumption 2 holds).
+    """
+    from .metrics import hinf_inequality
+
+    if cert.P is None:
+        raise InfeasibleDesign(f"the certificate for {cert.robot!r} has no P (nothing is certified)")
+    nominal = as_robot_model(cert.nominal)
+    m, d = nominal.model, nominal.model.createData()
+    N = len(result.tau_d)
+    td = np.array([np.linalg.solve(nominal.mass_matrix(result.q[k], d), result.tau_d[k]) for k in range(N)])
+    out = hinf_inequality(result, cert.P, cert.Q, cert.rho, td)
+    ae, aed = np.abs(result.e), np.abs(result.edot)
+    in_box = bool(ae.max() <= cert.box.e and aed.max() <= cert.box.edot)
+    init = bool(ae[0].max() <= cert.box.e and aed[0].max() <= cert.box.edot)
+    ctrl = result.meta.get("controller", {}) if isinstance(result.meta, dict) else {}
+    sign = ctrl.get("switch") == "sign"
+    if actual is None:
+        from .results import robots_from_result
+
+        actual = robots_from_result(result)[0]
+    actual = as_robot_model(actual)
+    da = actual.model.createData()
+    n = nominal.nv
+    S = cert.P[n:, :]
+    agree = 0
+    for k in range(N):
+        s = S @ np.concatenate([result.e[k], result.edot[k]])
+        Ms = np.linalg.solve(actual.mass_matrix(result.q[k], da), s)
+        agree += bool(np.all(np.sign(s) == np.sign(Ms)))
+    frac = agree / max(N, 1)
+    premises = sign and frac == 1.0 and init
+    out.update(in_box=in_box, initial_in_box=init, max_abs_e=float(ae.max()), max_abs_edot=float(aed.max()),
+               sign_switching=sign, sign_premise=frac, assumption2=None, premises_held=premises,
+               covered=premises and in_box)
+    del m
+    return out

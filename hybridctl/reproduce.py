@@ -39,7 +39,8 @@ from .errors import HybridCtlError, ParameterError
 CASES = ("ctc", "hybrid_paper", "hybrid_designed", "hybrid_boundary", "floor", "ctc_on_ref",
          "hybrid_designed_on_ref")
 HYBRID_CASES = ("hybrid_paper", "hybrid_designed", "hybrid_boundary", "hybrid_designed_on_ref")
-#: The designed configuration with the other selection rules for P (DESIGN.md §2.8), reported in report.md.
+#: The designed configuration with the other selection rules for P, reported in report.md
+#: (docs/design.md#33-selection-rule-for-p).
 P_RULES = {"hybrid_designed_margin": "margin", "hybrid_designed_boundary": "boundary"}
 PAPER_TABLE1 = {"ctc": [5.2152, 10.0253], "proposed": [3.5464, 6.8693]}
 Q0 = (2.0, 2.0)  # [rad] the paper's initial configuration
@@ -389,7 +390,7 @@ def _gap_paragraph(table) -> str:
     if "floor" in c and "ctc" in c:
         rf = np.array(c["floor"]["L2"]) / np.array(c["ctc"]["L2"])
         parts.append(f"against a floor of {rf[0]:.3f} / {rf[1]:.3f} that no compensator can beat "
-                     "from this initial state (DESIGN.md §2.9). ")
+                     "from this initial state (docs/design.md#27-the-floor-what-any-compensator-can-gain). ")
     if "ctc_on_ref" in c and "hybrid_designed_on_ref" in c:
         ro = np.array(c["hybrid_designed_on_ref"]["L2"]) / np.array(c["ctc_on_ref"]["L2"])
         parts.append(f"Started on the reference, where the model error is all there is to compensate, the "
@@ -481,7 +482,7 @@ def _report_md(table, records, T) -> str:
         lines.append(f"| `{name}` | {v['L2'][0]:.4f} | {v['L2'][1]:.4f} | {spread} | "
                      f"{v['max_abs_torque'][0]:.0f}, {v['max_abs_torque'][1]:.0f} | {v['wall_time']:.2f} |")
     if "p_selection" in table:
-        lines += ["", "## The selection rule for P (DESIGN.md §2.8)", "",
+        lines += ["", "## The selection rule for P (docs/design.md#33-selection-rule-for-p)", "",
                   "(17) leaves P free; P sets the sliding dynamics ė = −S_v⁻¹S_e e that the switching terms "
                   "enforce. The designed configuration with each rule of `design_hinf` (seed 0, T as above):", "",
                   "| objective | sliding rate [1/s] | (17) residual | L2(e1) | L2(e2) |", "|---|---|---|---|---|"]

@@ -122,7 +122,7 @@ def test_designed_beats_ctc_on_paper_case(two_link, paper_case):
     Measured (T = 10 s, seed 0): CTC [0.2437, 0.3909] rad, designed [0.1943, 0.3889] rad: ratios
     0.797 and 0.9948. The floor (CTC on the exact
     model) is [0.1915, 0.3726]: the initial-error transient dominates L2, so at most 4.7 % is left to
-    gain on joint 2 (DESIGN.md §2.9); the margin there is real but thin.
+    gain on joint 2 (docs/design.md#27-the-floor-what-any-compensator-can-gain); the margin there is real but thin.
     """
     actual, ref, dist = paper_case
     ctc = hc.simulate(actual, hc.ComputedTorque(two_link), ref, T=10.0, q0=[2.0, 2.0], disturbance=dist)

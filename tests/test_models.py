@@ -37,7 +37,9 @@ def test_two_link_coriolis_is_lagrangian(two_link, rng):
 
 
 def test_printed_coriolis_matrix_is_wrong(two_link):
-    """The paper's printed C(q, q̇) does not give the Coriolis vector (a typo, DESIGN.md §2.1)."""
+    """The paper's printed C(q, q̇) does not give the Coriolis vector.
+
+    A typo (docs/design.md#21-coriolis-matrix-typo)."""
     q, v = np.array([0.3, 0.9]), np.array([1.0, -2.0])
     m2, l1, l2 = 4, 1, 1
     s2 = np.sin(q[1])

@@ -23,7 +23,7 @@ The parts, one concern each:
   HTML export (:meth:`Viewer.static_html` works with or without a server);
 * :mod:`~hybridctl.viz.geometry` — geometry from the URDF, stick figures for models without any;
 * :mod:`~hybridctl.viz.viewer` — the :class:`Viewer` and its camera;
-* :mod:`~hybridctl.viz.live` — :class:`LiveViz`, pacing a running simulation in real time;
+* :mod:`~hybridctl.viz.viewer` — also :class:`LiveViz`, pacing a running simulation in real time;
 * :mod:`~hybridctl.viz.playback` — :func:`show` and :func:`replay` of a finished run.
 
 Only :func:`_meshcat` imports the optional ``viz`` extra (meshcat), so this package imports
@@ -39,7 +39,6 @@ import warnings
 
 from ._common import INSTALL_HINT, STDOUT
 from ._common import _meshcat as _meshcat  # the one gate to the optional extra
-from .live import LiveViz, live_callback
 from .playback import replay, show, wait
 from .scene import COMMAND_TIMEOUT, decode_static_html
 from .server_process import (
@@ -57,7 +56,9 @@ from .viewer import (
     DESIRED_PATH_COLOR,
     GHOST_COLOR,
     ROOT,
+    LiveViz,
     Viewer,
+    live_callback,
 )
 
 #: Public names that moved out of hybridctl.viz: name -> (module, what to use instead).

@@ -240,7 +240,9 @@ def designed_config(robot, Kp=CTC_KP, Kv=CTC_KV, torque_scale=None, **choices) -
       and the Riccati boundary 1.28 rad/s for the two-link, against 2.09).
     * **Uncertainty structure** D = [0; I_n], E_a = α [Kp, Kv], E_b = α I_n (k = n, one F block per
       joint): by Sect. 3, ΔA = [0; M⁻¹ΔM Kp, M⁻¹(ΔM Kv − ΔC)] and ΔB = [0; −M⁻¹ΔM], so this
-      structure covers a relative inertia error ‖M⁻¹ΔM‖ ≤ α (ΔC neglected) with F = −M⁻¹ΔM/α.
+      structure covers a relative inertia error ‖M⁻¹ΔM‖ ≤ α (ΔC neglected): ΔA = D F E_a with
+      F = M⁻¹ΔM/α, and ΔB = D F' E_b with F' = −F (the proof bounds the A and B cross terms
+      separately, and (17) contains E_a, E_b only as E_aᵀE_a, E_bᵀE_b, so the sign is immaterial).
       α = 0.1 with γ = 0.4 is feasible for the paper's gains; the printed structure (D = 5, E_a = 10)
       is not feasible for any P (Sect. 4.1). The large model errors the arm actually has are
       left to the network and the variable-structure terms, as in the paper's argument.

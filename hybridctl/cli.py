@@ -164,13 +164,48 @@ def _add_replay(sub) -> None:
     add_replay_arguments(p)
     p.set_defaults(func=run_replay)
 
+# -- certify ----------------------------------------------------------------------------------------------
+def _add_certify(sub) -> None:
+    p = sub.add_parser("certify", help="what Theorem 1 guarantees for an arm's parameter spread (H-inf bound (24))")
+    p.add_argument("--robot", required=True, help="preset name (see hc.presets)")
+    p.add_argument("--spread", default=None, help="mass=0.2,com=0.005,payload=1.2@frame (default: the preset's "
+                                                  "mass_spread, com_spread and payload)")
+    p.add_argument("--kp", type=float, default=None, help="CTC Kp [1/s^2] (default: the preset's)")
+    p.add_argument("--kv", type=float, default=None, help="CTC Kv [1/s] (default: the preset's)")
+    p.add_argument("--box", default="0.05,0.5", help="error box |e| [rad], |edot| [rad/s] (default 0.05,0.5)")
+    p.add_argument("--cover", choices=("bound", "sampled"), default="bound",
+                   help="bound: exact over the parameter box (default); sampled: sampled plants")
+    p.add_argument("--states", type=int, default=25, help="sampled states (default 25)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_certify)
+
+
+def _cmd_certify(args) -> int:
+    from .certify import Box, Spread, certify
+    from .errors import ParameterError
+    from .presets import presets
+
+    preset = presets[args.robot]
+    nominal = preset.nominal()
+    spread = (Spread.from_preset(preset) if args.spread is None
+              else Spread.parse(args.spread, payload_frame=preset.ee_frame or None))
+    try:
+        e, edot = (float(x) for x in args.box.split(","))
+    except ValueError:
+        raise ParameterError(f"--box {args.box!r}: expected two numbers E,EDOT, e.g. 0.05,0.5") from None
+    gains = (preset.Kp if args.kp is None else args.kp, preset.Kv if args.kv is None else args.kv)
+    cert = certify(nominal, spread, preset.reference(nominal), gains, box=Box(e, edot), horizon=preset.T,
+                   cover=args.cover, states=args.states, seed=args.seed)
+    print(cert.report())
+    return 0 if cert.certified else 1
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``hybridctl`` parser with every subcommand."""
     parser = argparse.ArgumentParser(prog="hybridctl", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"hybridctl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_reproduce, _add_run, _add_sweep, _add_replay):
+    for add in (_add_reproduce, _add_run, _add_sweep, _add_replay, _add_certify):
         add(sub)
     return parser
 

@@ -212,11 +212,15 @@ class _Param:
                 g[10 * (j - 1): 10 * j] = (plus - minus) / 2e-3
                 gens.append(g)
                 kinds.append(("com", j))
-            for k in (4, 5, 6, 7, 8, 9):  # second moment m(|d|²I − ddᵀ): one generator per entry
+            for k in (4, 5, 6, 7, 8, 9):  # second moment m(|d|²I − ddᵀ): one generator per entry (for ΔC)
                 g = np.zeros(P)
                 g[10 * (j - 1) + k] = 1.0
                 gens.append(g)
                 kinds.append(("com2", j))
+            g = np.zeros(P)  # ... and 0 ⪯ m(|d|²I − ddᵀ) ⪯ 3mδ² I, one PSD generator (for ΔM)
+            g[[10 * (j - 1) + 4, 10 * (j - 1) + 6, 10 * (j - 1) + 9]] = 1.0
+            gens.append(g)
+            kinds.append(("com2psd", j))
         if spread.payload > 0:
             try:
                 fid = m.getFrameId(spread.payload_frame)
@@ -236,6 +240,8 @@ class _Param:
             self.payload_joint, self.payload_pi = fr.parentJoint, Ip.toDynamicParameters()
         self.G = np.array(gens).T  # (P, ngen)
         self.kinds = kinds
+        self.for_M = np.array([k != "com2" for k, _ in kinds])  # generators bounding ΔM ...
+        self.for_C = np.array([k != "com2psd" for k, _ in kinds])  # ... and ΔC
         self.masses = np.array([m.inertias[j].mass for j in range(1, m.njoints)])
 
     def ranges(self, spread: Spread) -> tuple[np.ndarray, np.ndarray]:
@@ -248,10 +254,13 @@ class _Param:
                 r.append(spread.mass)
             elif kind == "com":
                 c.append(0.0)
-                r.append(s_hi * self.masses[j - 1] * spread.com)
-            elif kind == "com2":
-                c.append(0.0)
-                r.append(2.0 * s_hi * self.masses[j - 1] * spread.com**2)
+                r.append(s_hi * spread.com)  # the generator is ∂π/∂d at the body's mass
+            elif kind == "com2":  # diagonal entries in [0, 2 s m δ²], off-diagonal ±s m δ²: both in [−1, 2] s m δ²
+                c.append(0.5 * s_hi * self.masses[j - 1] * spread.com**2)
+                r.append(1.5 * s_hi * self.masses[j - 1] * spread.com**2)
+            elif kind == "com2psd":
+                c.append(1.5 * s_hi * self.masses[j - 1] * spread.com**2)
+                r.append(1.5 * s_hi * self.masses[j - 1] * spread.com**2)
             else:
                 c.append(0.5 * spread.payload)
                 r.append(0.5 * spread.payload)
@@ -370,13 +379,15 @@ def _absm(A: np.ndarray) -> np.ndarray:
 def _bounds_exact(sd: _StateData, param: _Param, spread: Spread, T: np.ndarray) -> tuple[float, float, float]:
     """(b, c, min eigenvalue of S) exact over the parameter box at the sampled states (module docstring)."""
     centre, half = param.ranges(spread)
+    cM, hM = np.where(param.for_M, centre, 0.0), np.where(param.for_M, half, 0.0)
+    cC, hC = np.where(param.for_C, centre, 0.0), np.where(param.for_C, half, 0.0)
     Ti = np.linalg.inv(T)
     b = c = 0.0
     lmin = math.inf
     for k in range(len(sd.M0)):
         N, K, Mhi, Mh = sd.N[k], sd.K[k], sd.Mhi[k], sd.Mh[k]
-        dMc = N @ centre
-        rad = sum(r * _absm(N[:, :, i]) for i, r in enumerate(half) if r > 0) if np.any(half > 0) else 0 * dMc
+        dMc = N @ cM
+        rad = sum(r * _absm(N[:, :, i]) for i, r in enumerate(hM) if r > 0) if np.any(hM > 0) else 0 * dMc
         lo = np.linalg.eigvalsh(Mhi @ (dMc - rad) @ Mhi).min()
         hi = np.linalg.eigvalsh(Mhi @ (dMc + rad) @ Mhi).max()
         lmin = min(lmin, lo)
@@ -385,8 +396,8 @@ def _bounds_exact(sd: _StateData, param: _Param, spread: Spread, T: np.ndarray) 
         z = max(abs(lo) / (1 + lo), abs(hi) / (1 + hi))
         tm, mt = np.linalg.norm(T @ Mhi, 2), np.linalg.norm(Mh @ Ti, 2)
         b = max(b, z * tm * mt)
-        cc = np.linalg.norm(Mhi @ (K @ centre) @ Ti, 2) + sum(
-            r * np.linalg.norm(Mhi @ K[:, :, i] @ Ti, 2) for i, r in enumerate(half) if r > 0)
+        cc = np.linalg.norm(Mhi @ (K @ cC) @ Ti, 2) + sum(
+            r * np.linalg.norm(Mhi @ K[:, :, i] @ Ti, 2) for i, r in enumerate(hC) if r > 0)
         c = max(c, tm / (1 + lo) * cc)
     return b, c, lmin
 
@@ -535,6 +546,8 @@ def _best_structure(cov: Cover, Kp, Kv, Q, R, xi, mu, zeta, headroom) -> dict | 
     """The multipliers (s, ε) minimising ρ at γ = headroom·γ_min; None if (17) fails for all of them."""
     n = cov.T.shape[0]
     best = None
+    if not (math.isfinite(cov.b) and math.isfinite(cov.c)):  # the cover admits a singular M: nothing to certify
+        return None
     for s in _SCALES:
         for eps in _EPS:
             D, Ea, Eb = structure(cov.b, cov.c, cov.T, Kp, Kv, scale=s, eps=eps)

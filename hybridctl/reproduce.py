@@ -34,6 +34,7 @@ import pinocchio as pin
 
 from . import __version__
 from ._validate import positive
+from .controllers.ctc import ctc_roots
 from .errors import HybridCtlError, ParameterError
 
 CASES = ("ctc", "hybrid_paper", "hybrid_designed", "hybrid_boundary", "floor", "ctc_on_ref",
@@ -398,6 +399,15 @@ def _gap_paragraph(table) -> str:
     return "".join(parts)
 
 
+def _inertia_ratio() -> float:
+    """Largest eigenvalue of M0⁻¹ M at q(0): how much heavier the actual arm is than the nominal one."""
+    exp = _setup()
+    q = np.array(Q0)
+    M0 = exp.nominal.mass_matrix(q)
+    M = exp.actual.mass_matrix(q)
+    return float(np.max(np.linalg.eigvals(np.linalg.solve(M0, M)).real))
+
+
 def _hinf_md(hinf, records, T) -> str:
     lines = [
         "# The H∞ tracking performance (24) on each hybrid run",
@@ -422,8 +432,8 @@ def _hinf_md(hinf, records, T) -> str:
             f"For the designed configuration, P satisfies (17) (residual {designed['residual_17']:.3g}) and the "
             f"bound holds with room ({designed['lhs']:.1f} ≤ {designed['rhs']:.1f}); but the bound is dominated by "
             "x(0)ᵀPx(0), and the premises of Theorem 1 are not all met: the designed uncertainty structure "
-            "covers a 10 % relative inertia error, while the actual arm has 2.88× the nominal inertia, so "
-            "the inequality is observed, not guaranteed. ")
+            f"covers a 10 % relative inertia error, while the actual arm has {_inertia_ratio():.3g}× the nominal "
+            "inertia (largest eigenvalue of M0⁻¹M at q(0)), so the inequality is observed, not guaranteed. ")
     if paper:
         para.append(
             f"With the printed parameters the residual of (17) is {paper['residual_17']:.4g} > 0: the printed P "
@@ -490,7 +500,8 @@ def _report_md(table, records, T) -> str:
             lines.append(f"| {rule} | {row['sliding_rate'][0]:.3f} | {row['residual_17']:.3g} | "
                          f"{row['L2'][0]:.4f} | {row['L2'][1]:.4f} |")
         lines.append("")
-        lines.append("CTC's slow pole is 2.087 1/s: a slower sliding surface holds the initial error back.")
+        slow = float(ctc_roots(100.0, 50.0)[1].real)
+        lines.append(f"CTC's slow pole is {slow:.4g} 1/s: a slower sliding surface holds the initial error back.")
     lines += ["", _gap_paragraph(table), ""]
     return "\n".join(lines)
 

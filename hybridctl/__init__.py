@@ -19,7 +19,7 @@ from .errors import *  # noqa: E402,F403
 from .errors import __all__ as _errors_all  # noqa: E402
 from .models import RobotModel, load_model  # noqa: E402
 from .perturb import perturb  # noqa: E402
-from .plants import MeasurementModel, PinocchioPlant  # noqa: E402
+from .plants import MeasurementModel, MujocoPlant, PinocchioPlant  # noqa: E402
 from .presets import presets  # noqa: E402  (the registry; shadows the submodule name on purpose)
 from .protocol import Controller, ControllerBase, Plant  # noqa: E402
 from .results import SimResult  # noqa: E402
@@ -36,6 +36,7 @@ __all__ = [
     "ControllerBase",
     "Plant",
     "PinocchioPlant",
+    "MujocoPlant",
     "MeasurementModel",
     "plants",
     "simulate",

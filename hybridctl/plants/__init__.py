@@ -2,7 +2,12 @@
 
 =============  ================================================================================
 ``pinocchio``  :class:`PinocchioPlant`: RK4 on ``pinocchio.aba`` / ``integrate``, zero-order hold
+``mujoco``     :class:`MujocoPlant`: MuJoCo's RK4 on an MJCF built from the actual URDF (extra
+               ``hybridctl[mujoco]``)
 =============  ================================================================================
+
+Both take ``unmodelled={"damping": ..., "armature": ..., "friction": ...}``: joint dynamics of the
+actual arm that the nominal model never sees (:mod:`hybridctl.plants.unmodelled`).
 
 Every plant implements :class:`hybridctl.protocol.Plant` (``reset``, ``limit``, ``step``,
 ``diverged``, ``divergence``, ``saturation``, ``describe``); :func:`~hybridctl.simulate` takes any
@@ -15,10 +20,12 @@ from __future__ import annotations
 
 from ..errors import ParameterError
 from .measurement import MeasurementModel
+from .mujoco import MujocoPlant
 from .pinocchio import PinocchioPlant, torque_limits_of
+from .unmodelled import Unmodelled, parse_unmodelled, unmodelled_defaults, unmodelled_source, unmodelled_spec
 
 #: name -> factory ``(actual, **options) -> Plant``
-REGISTRY = {"pinocchio": PinocchioPlant}
+REGISTRY = {"pinocchio": PinocchioPlant, "mujoco": MujocoPlant}
 
 
 def make(name: str, actual, **options):
@@ -30,4 +37,5 @@ def make(name: str, actual, **options):
     return factory(actual, **options)
 
 
-__all__ = ["REGISTRY", "make", "PinocchioPlant", "MeasurementModel", "torque_limits_of"]
+__all__ = ["REGISTRY", "make", "PinocchioPlant", "MujocoPlant", "MeasurementModel", "torque_limits_of",
+           "Unmodelled", "unmodelled_spec", "parse_unmodelled", "unmodelled_defaults", "unmodelled_source"]

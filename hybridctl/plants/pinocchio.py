@@ -13,6 +13,11 @@ the disturbance is evaluated at the RK4 stage times. It clamps torques to the
 effort limits and keeps count of how often and by how much, and it says when the
 state has diverged. Any other simulator is one more class with the same methods
 (:class:`hybridctl.protocol.Plant`).
+
+Unmodelled joint dynamics (:mod:`hybridctl.plants.unmodelled`, ``unmodelled=``) enter the actual arm
+only: the armature is added to a private copy of the model's ``armature`` (which ``aba`` adds to the
+diagonal of M(q)), viscous damping −b q̇ and the smooth Coulomb friction −F_c tanh(q̇ / v_s) are
+added to τ + τ_d at every RK4 stage, with the stage's velocity.
 """
 
 from __future__ import annotations
@@ -23,6 +28,7 @@ import pinocchio as pin
 from .._validate import count, positive, state_shapes
 from ..errors import ParameterError, ShapeError, SourceError
 from ..models import RobotModel, as_robot_model
+from .unmodelled import FRICTION_VELOCITY, smooth_friction, unmodelled_spec
 
 
 def torque_limits_of(robot: RobotModel, torque_limits=None) -> np.ndarray:
@@ -60,15 +66,27 @@ class PinocchioPlant:
         See :func:`torque_limits_of` (default: the URDF effort limits, if any).
     max_velocity:
         |v| above this [rad/s] counts as divergence (as does any non-finite state).
+    unmodelled:
+        Unmodelled joint dynamics of the actual arm, ``{"damping": b, "armature": J_a, "friction": F_c}``
+        (scalars or per joint, N·m·s/rad, kg·m², N·m), or None; see :mod:`hybridctl.plants.unmodelled`.
+        The ``actual`` model itself is not changed (the armature goes into a copy).
+    friction_velocity:
+        Regularisation v_s [rad/s] of the smooth Coulomb friction −F_c tanh(q̇ / v_s) (default 0.01).
     """
 
     name = "pinocchio"
     integrator = "RK4 (pinocchio.aba, pinocchio.integrate), zero-order hold"
 
-    def __init__(self, actual, *, substeps: int = 1, torque_limits=None, max_velocity: float = 1e4):
+    def __init__(self, actual, *, substeps: int = 1, torque_limits=None, max_velocity: float = 1e4,
+                 unmodelled=None, friction_velocity: float = FRICTION_VELOCITY):
         self.robot = as_robot_model(actual)
         self.model = self.robot.model
         self.substeps = count(substeps, "substeps")
+        self.unmodelled = unmodelled_spec(unmodelled, self.robot.dof_names)
+        self.friction_velocity = positive(friction_velocity, "friction_velocity")
+        self._passive = None
+        if self.unmodelled is not None:
+            self._install_unmodelled(self.unmodelled)
         self.limits = torque_limits_of(self.robot, torque_limits)
         self.max_velocity = positive(max_velocity, "max_velocity")
         self.data = self.model.createData()
@@ -79,6 +97,20 @@ class PinocchioPlant:
         self.q = np.asarray(pin.neutral(self.model), dtype=float)
         self.v = np.zeros(self.model.nv)
         self._reset_counts()
+
+    def _install_unmodelled(self, um) -> None:
+        if np.any(um.armature):
+            self.model = pin.Model(self.model)  # a copy: the caller's model (maybe the nominal) is untouched
+            self.model.armature = np.asarray(self.model.armature, dtype=float) + um.armature
+        b, F, vs = um.damping, um.friction, self.friction_velocity
+        if np.any(F):
+            self._passive = lambda v: smooth_friction(v, F, vs) - b * v
+        elif np.any(b):
+            self._passive = lambda v: -b * v
+
+    def passive_torque(self, v: np.ndarray) -> np.ndarray:
+        """The unmodelled joint torque at velocity ``v``: −b v − F_c tanh(v / v_s) [N·m] (zeros without)."""
+        return np.zeros(self.model.nv) if self._passive is None else self._passive(np.asarray(v, dtype=float))
 
     @property
     def nq(self) -> int:
@@ -125,6 +157,7 @@ class PinocchioPlant:
         q, v = self.q, self.v
         h = dt / self.substeps
         zero = self._zero
+        passive = self._passive
         d_first = zero
         for j in range(self.substeps):
             t0 = t + j * h
@@ -137,6 +170,9 @@ class PinocchioPlant:
                     d_first = d0
             else:
                 d0 = d1 = d2 = zero
+            if passive is not None:  # unmodelled joint torque, at each stage's velocity
+                q, v = self._rk4_passive(q, v, tau + d0, tau + d1, tau + d2, h)
+                continue
             a1 = aba(model, data, q, v, tau + d0)
             v2 = v + 0.5 * h * a1
             a2 = aba(model, data, integrate(model, q, 0.5 * h * v), v2, tau + d1)
@@ -148,6 +184,20 @@ class PinocchioPlant:
             v = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         self.q, self.v = q, v
         return d_first
+
+    def _rk4_passive(self, q, v, u0, u1, u2, h):
+        """One RK4 step with the unmodelled torque added at every stage (u0, u1, u2: τ + τ_d at t, t+h/2, t+h)."""
+        model, data, aba, integrate, f = self.model, self.data, pin.aba, pin.integrate, self._passive
+        a1 = aba(model, data, q, v, u0 + f(v))
+        v2 = v + 0.5 * h * a1
+        a2 = aba(model, data, integrate(model, q, 0.5 * h * v), v2, u1 + f(v2))
+        v3 = v + 0.5 * h * a2
+        a3 = aba(model, data, integrate(model, q, 0.5 * h * v2), v3, u1 + f(v3))
+        v4 = v + h * a3
+        a4 = aba(model, data, integrate(model, q, h * v3), v4, u2 + f(v4))
+        q = integrate(model, q, (h / 6.0) * (v + 2.0 * v2 + 2.0 * v3 + v4))
+        v = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
+        return q, v
 
     def diverged(self) -> bool:
         """True when the state is non-finite or a joint is faster than ``max_velocity``."""
@@ -173,8 +223,12 @@ class PinocchioPlant:
 
     def describe(self) -> dict:
         """JSON-serialisable description, recorded in the result's metadata."""
-        return {"plant": self.name, "integrator": self.integrator, "substeps": self.substeps,
-                "max_velocity": self.max_velocity}
+        out = {"plant": self.name, "integrator": self.integrator, "substeps": self.substeps,
+               "max_velocity": self.max_velocity}
+        if self.unmodelled is not None:
+            out["unmodelled"] = self.unmodelled.as_dict()
+            out["friction_model"] = f"smooth: -F_c tanh(v / {self.friction_velocity:g} rad/s)"
+        return out
 
     def __repr__(self) -> str:
         return f"PinocchioPlant({self.robot.name!r}, substeps={self.substeps})"

@@ -1,0 +1,385 @@
+"""The actual plant, Eq. (5), stepped by MuJoCo: a second, independent simulator.
+
+:class:`MujocoPlant` drives the same controllers as :class:`~hybridctl.plants.PinocchioPlant` (the
+protocol :class:`hybridctl.protocol.Plant`), with the torque held over each control period
+(zero-order hold) and MuJoCo's RK4 at ``timestep = dt / substeps``. Its MJCF is built in memory from
+the *actual* URDF (the file :func:`hybridctl.perturb` writes, or any URDF a RobotModel came from):
+
+* visual and collision elements are removed (no meshes to resolve, no contacts);
+* joints the model locked (e.g. the Panda's fingers) become fixed joints at the posture the model
+  locked them at (``RobotModel.q_lock``: the SRDF's, not zero);
+* no inertia balancing (``balanceinertia=false``); a body whose principal inertia is below
+  ``boundinertia`` (the two-link arm's point masses, which MuJoCo refuses) is raised to it
+  (default 1e-10 kg·m², negligible against the arm's ~kg·m²), and recorded in ``describe()``;
+* joint limits, URDF ``<dynamics>`` damping and friction and the URDF effort limits are switched off
+  in MuJoCo (they are not in the rigid-body model (5) that Pinocchio integrates; torque limits are
+  applied by :meth:`MujocoPlant.limit`, exactly as in the Pinocchio plant);
+* gravity is the model's (the paper's 9.8 m/s² for the two-link arm, not MuJoCo's 9.81);
+* unmodelled joint dynamics (:mod:`hybridctl.plants.unmodelled`) are MuJoCo's own ``damping``,
+  ``armature`` and ``frictionloss`` (Coulomb friction as a soft constraint).
+
+Joints are matched by name; a continuous joint (Pinocchio's cos/sin pair) is MuJoCo's hinge angle.
+The disturbance τ_d is applied as ``qfrc_applied``, held over each MuJoCo step at its mid-time value.
+A MuJoCo load error reaches the user as :class:`~hybridctl.errors.URDFError` saying what to change.
+"""
+
+from __future__ import annotations
+
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pinocchio as pin
+
+from .._validate import count, positive, state_shapes
+from ..errors import OptionalDependencyError, ParameterError, SourceError, URDFError
+from ..models import as_robot_model
+from .pinocchio import torque_limits_of
+from .unmodelled import unmodelled_spec
+
+#: Default lower bound on the principal inertias of MuJoCo bodies [kg·m²] (MuJoCo rejects point masses).
+BOUNDINERTIA = 1e-10
+
+
+def import_mujoco():
+    """The ``mujoco`` module, or OptionalDependencyError naming the pip extra that installs it."""
+    try:
+        import mujoco
+    except ImportError as exc:
+        raise OptionalDependencyError(
+            "the MuJoCo plant needs the 'mujoco' package: pip install 'hybridctl[mujoco]' "
+            f"(or pip install 'mujoco>=3.1'); import failed: {exc}") from exc
+    return mujoco
+
+
+def _joint_offset(joint: ET.Element, value: float) -> None:
+    """Make ``joint`` fixed at ``value``: its origin absorbs the joint's motion (rotation or translation)."""
+    origin = joint.find("origin")
+    xyz = np.zeros(3) if origin is None else np.array([float(x) for x in origin.get("xyz", "0 0 0").split()])
+    rpy = np.zeros(3) if origin is None else np.array([float(x) for x in origin.get("rpy", "0 0 0").split()])
+    axis_el = joint.find("axis")
+    axis = np.array([1.0, 0, 0]) if axis_el is None else np.array([float(x) for x in axis_el.get("xyz").split()])
+    axis = axis / np.linalg.norm(axis)
+    placement = pin.SE3(pin.rpy.rpyToMatrix(*rpy), xyz)
+    kind = joint.get("type")
+    if kind == "prismatic":
+        motion = pin.SE3(np.eye(3), value * axis)
+    else:  # revolute, continuous
+        motion = pin.SE3(pin.AngleAxis(value, axis).toRotationMatrix(), np.zeros(3))
+    new = placement * motion
+    if origin is None:
+        origin = ET.SubElement(joint, "origin")
+    origin.set("xyz", " ".join(repr(float(x)) for x in new.translation))
+    origin.set("rpy", " ".join(repr(float(x)) for x in pin.rpy.matrixToRpy(new.rotation)))
+    joint.set("type", "fixed")
+    for tag in ("axis", "limit", "mimic", "dynamics", "calibration", "safety_controller"):
+        for el in joint.findall(tag):
+            joint.remove(el)
+
+
+def _locked_values(robot) -> dict:
+    """Locked joint name -> the value it was locked at (from ``q_lock`` of the unlocked URDF model)."""
+    if not robot.locked_joints:
+        return {}
+    full = pin.buildModelFromUrdf(str(robot.urdf_path))
+    q_lock = pin.neutral(full) if robot.q_lock is None else robot.q_lock
+    out = {}
+    for name in robot.locked_joints:
+        j = full.joints[full.getJointId(name)]
+        qs = q_lock[j.idx_q: j.idx_q + j.nq]
+        if j.nq == 1:
+            out[name] = float(qs[0])
+        elif j.nq == 2 and j.nv == 1:  # continuous: cos, sin
+            out[name] = float(np.arctan2(qs[1], qs[0]))
+        else:
+            raise URDFError(f"cannot lock joint {name!r} of type {j.shortname()} in the MuJoCo plant: only "
+                            "revolute, continuous and prismatic joints can be fixed")
+    return out
+
+
+def urdf_for_mujoco(robot) -> str:
+    """The URDF text of ``robot`` as MuJoCo should load it: no geometry, locked joints fixed at their posture.
+
+    Parameters
+    ----------
+    robot:
+        A :class:`~hybridctl.models.RobotModel` with a ``urdf_path``.
+    """
+    if robot.urdf_path is None:
+        raise ParameterError(f"the MuJoCo plant needs a URDF file; {robot!r} was built in code (no urdf_path)")
+    try:
+        tree = ET.parse(str(robot.urdf_path))
+    except (ET.ParseError, OSError) as exc:
+        raise URDFError(f"could not read {str(robot.urdf_path)!r} for MuJoCo: {exc}") from exc
+    root = tree.getroot()
+    for link in root.iter("link"):
+        for tag in ("visual", "collision"):
+            for el in link.findall(tag):
+                link.remove(el)
+    for tag in ("mujoco", "transmission", "gazebo"):
+        for el in root.findall(tag):
+            root.remove(el)
+    locked = _locked_values(robot)
+    for joint in root.iter("joint"):
+        name = joint.get("name")
+        if name in locked:
+            _joint_offset(joint, locked[name])
+    return ET.tostring(root, encoding="unicode")
+
+
+def _load_hint(message: str) -> str:
+    low = message.lower()
+    if "mass and inertia" in low or "inertia must" in low or "mjminval" in low:
+        return ("a moving body has (near-)zero mass or inertia: give every link with a joint an <inertial>, "
+                "or raise MujocoPlant(boundinertia=...) / add a boundmass")
+    if "triangle" in low or "inertia" in low:
+        return "an <inertial> is not physical (its principal moments must satisfy the triangle inequality)"
+    if "mimic" in low or "equality" in low:
+        return "a mimic joint MuJoCo cannot express: lock it (load_model(lock_joints=[...]))"
+    return "check the URDF (MuJoCo's message is above)"
+
+
+def _set_damping(joint, b: float) -> None:
+    """Linear viscous damping b [N·m·s/rad] (MuJoCo >= 4 stores a polynomial [b, b2, b3]; 3.x a scalar)."""
+    if np.ndim(joint.damping):
+        joint.damping = np.array([b] + [0.0] * (np.size(joint.damping) - 1))
+    else:
+        joint.damping = b
+
+
+def build_mujoco_model(robot, *, boundinertia: float = BOUNDINERTIA, unmodelled=None):
+    """The ``mujoco.MjModel`` of ``robot``'s URDF: see the module docstring for every setting.
+
+    Parameters
+    ----------
+    robot:
+        RobotModel with a ``urdf_path``.
+    boundinertia:
+        Lower bound [kg·m²] on bodies' principal inertias (MuJoCo refuses point masses).
+    unmodelled:
+        An :class:`~hybridctl.plants.unmodelled.Unmodelled` (validated) or None.
+
+    Raises
+    ------
+    URDFError
+        MuJoCo cannot load the URDF; the message says what to change.
+    OptionalDependencyError
+        mujoco is not installed.
+    """
+    mujoco = import_mujoco()
+    xml = urdf_for_mujoco(robot)
+    try:
+        spec = mujoco.MjSpec.from_string(xml)
+    except Exception as exc:  # mujoco raises ValueError
+        raise URDFError(f"MuJoCo cannot parse {str(robot.urdf_path)!r}: {exc}; {_load_hint(str(exc))}") from exc
+    spec.compiler.balanceinertia = False
+    spec.compiler.boundinertia = float(boundinertia)
+    spec.compiler.discardvisual = True
+    spec.option.gravity = np.asarray(robot.gravity, dtype=float)
+    spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
+    spec.option.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    index = {name: i for i, name in enumerate(robot.dof_names)}
+    for joint in spec.joints:
+        joint.limited = mujoco.mjtLimited.mjLIMITED_FALSE
+        joint.actfrclimited = mujoco.mjtLimited.mjLIMITED_FALSE
+        i = index.get(joint.name)
+        um = unmodelled is not None and i is not None
+        _set_damping(joint, float(unmodelled.damping[i]) if um else 0.0)
+        joint.armature = float(unmodelled.armature[i]) if um else 0.0
+        joint.frictionloss = float(unmodelled.friction[i]) if um else 0.0
+    try:
+        return spec.compile()
+    except Exception as exc:
+        raise URDFError(f"MuJoCo cannot load {str(robot.urdf_path)!r}: {exc}; {_load_hint(str(exc))}") from exc
+
+
+def _joint_map(robot, mjmodel, mujoco):
+    """Index arrays between Pinocchio (q, v) and MuJoCo (qpos, qvel), matched by joint name."""
+    model = robot.model
+    simple_q, simple_mj, circ_q, circ_mj, v_pin, v_mj = [], [], [], [], [], []
+    for jid in range(1, model.njoints):
+        name, j = model.names[jid], model.joints[jid]
+        mid = mujoco.mj_name2id(mjmodel, mujoco.mjtObj.mjOBJ_JOINT, name)
+        if mid < 0:
+            raise URDFError(f"joint {name!r} of the Pinocchio model is not in MuJoCo's model of "
+                            f"{str(robot.urdf_path)!r} (MuJoCo has {mjmodel.njnt} joints)")
+        if j.nv != 1:
+            raise ParameterError(f"the MuJoCo plant supports 1-DoF joints only; {name!r} is {j.shortname()}")
+        qadr, dadr = int(mjmodel.jnt_qposadr[mid]), int(mjmodel.jnt_dofadr[mid])
+        if j.nq == 1:
+            simple_q.append(j.idx_q)
+            simple_mj.append(qadr)
+        else:
+            circ_q.append(j.idx_q)
+            circ_mj.append(qadr)
+        v_pin.append(j.idx_v)
+        v_mj.append(dadr)
+    if mjmodel.nv != model.nv:
+        raise URDFError(f"MuJoCo's model of {str(robot.urdf_path)!r} has nv={mjmodel.nv}, Pinocchio's nv={model.nv}"
+                        " (a joint MuJoCo adds or drops: lock it in load_model)")
+    arr = lambda x: np.asarray(x, dtype=int)  # noqa: E731
+    return arr(simple_q), arr(simple_mj), arr(circ_q), arr(circ_mj), arr(v_pin), arr(v_mj)
+
+
+class MujocoPlant:
+    """The actual arm stepped by MuJoCo (RK4 at ``dt / substeps``) with a held torque.
+
+    Parameters
+    ----------
+    actual:
+        A :class:`~hybridctl.models.RobotModel` with a URDF file (e.g. from :func:`~hybridctl.perturb`).
+    substeps:
+        MuJoCo steps per control period (default 10: 0.1 ms at 1 kHz).
+    unmodelled:
+        Unmodelled joint dynamics ``{"damping", "armature", "friction"}`` (scalars or per joint, SI),
+        MuJoCo's ``damping``, ``armature`` and ``frictionloss``; see :mod:`hybridctl.plants.unmodelled`.
+    torque_limits:
+        As for :class:`~hybridctl.plants.PinocchioPlant` (default: the URDF effort limits, if any).
+    max_velocity:
+        |v| above this [rad/s] counts as divergence (as does any non-finite state).
+    boundinertia:
+        Lower bound on bodies' principal inertias [kg·m²] (default 1e-10; MuJoCo refuses point masses).
+
+    Raises
+    ------
+    OptionalDependencyError
+        mujoco is not installed (``pip install 'hybridctl[mujoco]'``).
+    URDFError
+        MuJoCo cannot load the URDF (the message says what to change).
+    """
+
+    name = "mujoco"
+
+    def __init__(self, actual, *, substeps: int = 10, unmodelled=None, torque_limits=None,
+                 max_velocity: float = 1e4, boundinertia: float = BOUNDINERTIA):
+        self._mj = import_mujoco()
+        self.robot = as_robot_model(actual)
+        self.substeps = count(substeps, "substeps")
+        self.max_velocity = positive(max_velocity, "max_velocity")
+        self.boundinertia = positive(boundinertia, "boundinertia")
+        self.unmodelled = unmodelled_spec(unmodelled, self.robot.dof_names)
+        self.limits = torque_limits_of(self.robot, torque_limits)
+        self.mjmodel = build_mujoco_model(self.robot, boundinertia=self.boundinertia, unmodelled=self.unmodelled)
+        self.mjdata = self._mj.MjData(self.mjmodel)
+        self._qs, self._qs_mj, self._qc, self._qc_mj, self._v, self._v_mj = _joint_map(
+            self.robot, self.mjmodel, self._mj)
+        self._clamp = bool(np.any(np.isfinite(self.limits)))
+        self._last_disturbance = ()
+        self.reset(pin.neutral(self.robot.model), np.zeros(self.robot.nv))
+
+    @property
+    def nq(self) -> int:
+        return self.robot.nq
+
+    @property
+    def nv(self) -> int:
+        return self.robot.nv
+
+    # -- state conversion -------------------------------------------------------------------------------
+    def _to_mujoco(self, q, v) -> None:
+        d = self.mjdata
+        d.qpos[self._qs_mj] = q[self._qs]
+        if self._qc.size:
+            d.qpos[self._qc_mj] = np.arctan2(q[self._qc + 1], q[self._qc])
+        d.qvel[self._v_mj] = v[self._v]
+
+    def _from_mujoco(self) -> None:
+        d = self.mjdata
+        q = np.empty(self.nq)
+        q[self._qs] = d.qpos[self._qs_mj]
+        if self._qc.size:
+            ang = d.qpos[self._qc_mj]
+            q[self._qc], q[self._qc + 1] = np.cos(ang), np.sin(ang)
+        v = np.empty(self.nv)
+        v[self._v] = d.qvel[self._v_mj]
+        self.q, self.v = q, v
+
+    # -- Plant protocol ---------------------------------------------------------------------------------
+    def reset(self, q0, v0) -> None:
+        """Put the plant at (q0, v0), shapes (nq,), (nv,), and clear the saturation counts."""
+        q, v = state_shapes(q0, v0, self.nq, self.nv)
+        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+            raise ParameterError(f"q0 and v0 must be finite, got q0={q}, v0={v}")
+        self._mj.mj_resetData(self.mjmodel, self.mjdata)
+        self._to_mujoco(q, v)
+        self.mjdata.time = 0.0
+        self.q, self.v = q.copy(), v.copy()
+        self.saturation_count = np.zeros(self.nv, dtype=int)
+        self.saturation_excess = np.zeros(self.nv)
+
+    def limit(self, tau_cmd: np.ndarray) -> np.ndarray:
+        """The torque that reaches the arm: ``tau_cmd`` clamped to the limits, counted per joint."""
+        if not self._clamp:
+            return tau_cmd
+        tau = np.clip(tau_cmd, -self.limits, self.limits)
+        over = np.abs(tau_cmd) - self.limits
+        hit = over > 0
+        if hit.any():
+            self.saturation_count += hit
+            np.maximum(self.saturation_excess, np.where(hit, over, 0.0), out=self.saturation_excess)
+        return tau
+
+    def _disturbance(self, disturbance, t: float) -> np.ndarray:
+        d = disturbance(t)
+        if np.shape(d) != (self.nv,):
+            raise SourceError(f"disturbance returned shape {np.shape(d)} at t={t:.6g} s, expected ({self.nv},)",
+                              source="disturbance", time=float(t))
+        return np.asarray(d, dtype=float)
+
+    def step(self, tau: np.ndarray, t: float, dt: float, disturbance=None) -> np.ndarray:
+        """Advance over [t, t + dt] with ``tau`` held (``substeps`` MuJoCo RK4 steps); returns τ_d(t)."""
+        mj, m, d = self._mj, self.mjmodel, self.mjdata
+        h = dt / self.substeps
+        m.opt.timestep = h
+        applied = np.zeros(self.nv)
+        d_first = np.zeros(self.nv)
+        if disturbance is not None:
+            d_first = self._disturbance(disturbance, t)
+            self._last_disturbance = (d_first,)
+        for j in range(self.substeps):
+            u = np.asarray(tau, dtype=float)
+            if disturbance is not None:
+                dj = self._disturbance(disturbance, t + (j + 0.5) * h)
+                self._last_disturbance = (d_first, dj)
+                u = u + dj
+            applied[self._v_mj] = u[self._v]
+            d.qfrc_applied[:] = applied
+            mj.mj_step(m, d)
+        self._from_mujoco()
+        return d_first
+
+    def diverged(self) -> bool:
+        """True when the state is non-finite or a joint is faster than ``max_velocity``."""
+        q, v = self.q, self.v
+        return not (np.isfinite(q).all() and np.isfinite(v).all() and np.abs(v).max() <= self.max_velocity)
+
+    def divergence(self) -> dict:
+        """Where the state has gone: the joint that is furthest gone and its velocity."""
+        v = self.v
+        j = int(np.argmax(np.abs(np.nan_to_num(v, nan=np.inf))))
+        return {"joint": self.robot.dof_names[j], "index": j,
+                "velocity": float(v[j]) if np.isfinite(v[j]) else str(v[j])}
+
+    def disturbance_finite(self) -> bool:
+        """Whether the disturbance values of the last step were all finite (for blaming the right source)."""
+        return all(np.all(np.isfinite(x)) for x in self._last_disturbance)
+
+    def saturation(self, periods: int) -> dict:
+        """``count`` (nv,) clamped periods per joint, ``max_excess`` (nv,) [N·m], ``limits``, ``fraction``."""
+        return {"count": self.saturation_count.copy(), "max_excess": self.saturation_excess.copy(),
+                "limits": self.limits, "fraction": self.saturation_count / max(periods, 1)}
+
+    def describe(self) -> dict:
+        """JSON-serialisable description, recorded in the result's metadata."""
+        out = {"plant": self.name, "integrator": "MuJoCo RK4, zero-order hold", "substeps": self.substeps,
+               "max_velocity": self.max_velocity, "mujoco": self._mj.__version__,
+               "boundinertia": self.boundinertia, "gravity": self.mjmodel.opt.gravity.tolist()}
+        if self.unmodelled is not None:
+            out["unmodelled"] = self.unmodelled.as_dict()
+            out["friction_model"] = "MuJoCo frictionloss (soft constraint)"
+        return out
+
+    def __repr__(self) -> str:
+        return f"MujocoPlant({self.robot.name!r}, substeps={self.substeps})"
+
+
+__all__ = ["MujocoPlant", "build_mujoco_model", "urdf_for_mujoco", "import_mujoco", "BOUNDINERTIA"]

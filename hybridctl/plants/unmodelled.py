@@ -1,0 +1,238 @@
+"""Unmodelled joint dynamics of the actual arm: viscous damping, rotor inertia (armature), Coulomb friction.
+
+The paper's case for the hybrid law (11), (15) is robustness to the "unmodeled dynamics" that the
+computed torque (8) of the nominal model M0, C0, G0 of Eq. (7) ignores. A real arm's joint adds to the
+rigid-body dynamics of Eq. (5)
+
+    (M(q) + diag(J_a)) q̈ + C(q, q̇) q̇ + G(q) = τ + τ_d(t) − b ⊙ q̇ − F_c ⊙ sgn(q̇),
+
+with J_a the armature (rotor inertia reflected through the gear, kg·m²), b the viscous damping
+(N·m·s/rad) and F_c the Coulomb friction (N·m), all per joint and none in a URDF. Only the actual plant
+sees them (``unmodelled=`` of :class:`~hybridctl.plants.PinocchioPlant` and
+:class:`~hybridctl.plants.MujocoPlant`); the nominal model, and so every controller, never does.
+
+Damping and armature are exact on both plants (Pinocchio's ``aba`` and ``crba`` add ``model.armature``
+to the joint-space inertia's diagonal; MuJoCo has ``dof_damping`` and ``dof_armature``), and the two
+plants agree on them to integration accuracy. Coulomb friction is not smooth: MuJoCo treats it as a
+soft constraint (``frictionloss``, force bounded by F_c, solved with the other constraints), while the
+Pinocchio plant uses the smooth law
+
+    τ_f = −F_c tanh(q̇ / v_s)                                    (regularisation velocity v_s),
+
+which is a viscous damper of slope F_c / v_s below |q̇| ≈ v_s and within 1 − tanh(3) = 0.5 % of
+F_c sgn(q̇) above 3 v_s. The two models differ near velocity reversals; the gap is measured in
+``tests/test_unmodelled.py`` and ``benchmarks/bench_plants.py`` and reported, not hidden. Note the
+stiffness: RK4 on F_c / v_s needs h F_c / (v_s J) ≲ 2.8 for a joint of effective inertia J, so small
+v_s needs ``substeps``.
+
+:func:`unmodelled_defaults` gives realistic values per preset, with their sources
+(:func:`unmodelled_source`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from .._validate import reject_unknown
+from ..errors import ParameterError, ShapeError
+
+#: Keys of an unmodelled-dynamics spec, with their SI units.
+UNMODELLED_KEYS = {"damping": "N·m·s/rad", "armature": "kg·m²", "friction": "N·m"}
+
+#: Default regularisation velocity v_s [rad/s] of the Pinocchio plant's smooth Coulomb friction.
+FRICTION_VELOCITY = 0.01
+
+
+@dataclasses.dataclass(frozen=True)
+class Unmodelled:
+    """Validated unmodelled dynamics: ``damping``, ``armature``, ``friction``, each an (nv,) array >= 0."""
+
+    damping: np.ndarray
+    armature: np.ndarray
+    friction: np.ndarray
+
+    def as_dict(self) -> dict:
+        """JSON-serialisable form (lists), as recorded in a plant's ``describe()``."""
+        return {k: getattr(self, k).tolist() for k in UNMODELLED_KEYS}
+
+    @property
+    def any(self) -> bool:
+        """True when any coefficient is non-zero."""
+        return bool(np.any(self.damping) or np.any(self.armature) or np.any(self.friction))
+
+
+def _coefficient(value, key: str, dof_names) -> np.ndarray:
+    nv = len(dof_names)
+    try:
+        arr = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise ParameterError(f"unmodelled {key!r} must be a number or {nv} numbers [{UNMODELLED_KEYS[key]}], "
+                             f"got {value!r}") from None
+    if arr.ndim == 0:
+        arr = np.full(nv, float(arr))
+    if arr.shape != (nv,):
+        raise ShapeError(f"unmodelled {key!r} has shape {arr.shape}, expected a scalar or ({nv},) "
+                         f"(one per joint: {list(dof_names)})")
+    bad = ~(np.isfinite(arr) & (arr >= 0))
+    if bad.any():
+        j = int(np.argmax(bad))
+        raise ParameterError(f"unmodelled {key!r} must be finite and >= 0 [{UNMODELLED_KEYS[key]}], got "
+                             f"{arr[j]!r} for joint {dof_names[j]!r}")
+    return arr
+
+
+def unmodelled_spec(spec, dof_names) -> Unmodelled | None:
+    """Validate ``spec`` for an arm with joints ``dof_names``: None, a dict or an :class:`Unmodelled`.
+
+    Parameters
+    ----------
+    spec:
+        None (no unmodelled dynamics), a mapping with keys among ``damping`` [N·m·s/rad], ``armature``
+        [kg·m²] and ``friction`` [N·m], each a scalar (every joint) or one value per joint, or the
+        CLI text form ``"damping=0.5,armature=0.01,friction=1.0"`` (see :func:`parse_unmodelled`).
+    dof_names:
+        One name per velocity coordinate (``RobotModel.dof_names``), for sizes and messages.
+
+    Returns
+    -------
+    Unmodelled or None
+        None when ``spec`` is None or empty.
+
+    Raises
+    ------
+    UnknownKeywordError
+        A key other than damping, armature, friction.
+    ParameterError, ShapeError
+        A negative or non-finite value, or the wrong number of values.
+    """
+    if spec is None:
+        return None
+    if isinstance(spec, Unmodelled):
+        spec = spec.as_dict()
+    if isinstance(spec, str):
+        spec = parse_unmodelled(spec)
+    if not hasattr(spec, "keys"):
+        raise ParameterError(f"unmodelled must be a dict with keys {sorted(UNMODELLED_KEYS)}, or None; "
+                             f"got {type(spec).__name__} {spec!r}")
+    reject_unknown("unmodelled", set(spec) - set(UNMODELLED_KEYS), UNMODELLED_KEYS)
+    if not spec:
+        return None
+    dof_names = list(dof_names)
+    vals = {k: _coefficient(spec.get(k, 0.0), k, dof_names) for k in UNMODELLED_KEYS}
+    return Unmodelled(**vals)
+
+
+def parse_unmodelled(text: str) -> dict:
+    """Parse the CLI form ``damping=0.5,armature=0.01,friction=1.0`` into a spec dict.
+
+    A value is one number (every joint) or per-joint numbers separated by ``:``
+    (``friction=0.27:0.44:0.32``). Keys are checked by :func:`unmodelled_spec` (an unknown key is an
+    error there, with the valid keys listed); an empty string gives ``{}``.
+
+    Raises
+    ------
+    ParameterError
+        An item without ``=``, a repeated key, or a value that is not a number.
+    """
+    out: dict = {}
+    for item in (s.strip() for s in str(text).split(",")):
+        if not item:
+            continue
+        key, eq, value = item.partition("=")
+        key = key.strip()
+        if not eq or not key:
+            raise ParameterError(f"unmodelled: {item!r} is not KEY=VALUE (e.g. 'damping=0.5,friction=1.0'; "
+                                 f"keys {sorted(UNMODELLED_KEYS)})")
+        if key in out:
+            raise ParameterError(f"unmodelled: key {key!r} given twice in {text!r}")
+        try:
+            nums = [float(x) for x in value.split(":")]
+        except ValueError:
+            raise ParameterError(f"unmodelled: {key}={value!r} is not a number (or numbers separated by ':')") \
+                from None
+        out[key] = nums[0] if len(nums) == 1 else nums
+    reject_unknown("unmodelled", set(out) - set(UNMODELLED_KEYS), UNMODELLED_KEYS)
+    return out
+
+
+def smooth_friction(v: np.ndarray, friction: np.ndarray, velocity: float) -> np.ndarray:
+    """The Pinocchio plant's Coulomb friction torque ``−F_c tanh(v / v_s)`` [N·m], shape of ``v``."""
+    return -friction * np.tanh(v / velocity)
+
+
+# -- realistic values per preset ------------------------------------------------------------------------
+# Gaz, Cognetti, Oliva, Robuffo Giordano, De Luca, "Dynamic identification of the Franka Emika Panda
+# robot with retrieval of feasible parameters using penalty-based optimization", IEEE RA-L 4(4), 2019:
+# joint friction τ_f = φ1 / (1 + exp(−φ2 (q̇ + φ3))) − φ1 / (1 + exp(−φ2 φ3)). Up to the small offset φ3
+# this is (φ1 / 2) tanh(φ2 q̇ / 2): Coulomb level F_c = φ1 / 2 reached over v_s = 2 / φ2 ≈ 0.1–0.4 rad/s.
+_GAZ_PHI1 = (0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489)
+_GAZ_PHI2 = (5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336)
+
+#: Assumed coefficients where no identified value is used, relative to a joint's URDF effort limit
+#: τ_max: Coulomb 2 % τ_max [N·m], viscous 0.5 % τ_max per rad/s, armature 1e-3 τ_max kg·m² per N·m
+#: (a rotor of ~1e-5 kg·m² per N·m of joint torque behind a ~100:1 gear: 1e-5 · 100² = 0.1 kg·m²
+#: for a 100 N·m joint, the order MuJoCo Menagerie gives the UR5e's joints, armature = 0.1).
+_RULE = {"friction": 0.02, "damping": 0.005, "armature": 1e-3}
+
+_SOURCES = {
+    "two_link": "illustrative (the paper gives none): damping 0.5 N·m·s/rad, armature 0.01 kg·m², "
+                "Coulomb friction 1 N·m per joint, about 1 % of the arm's torques.",
+    "panda": "Coulomb friction F_c = φ1/2 identified by Gaz et al., IEEE RA-L 4(4) 2019 (their sigmoid "
+             "model: F_c = 0.27, 0.44, 0.32, 0.64, 0.42, 0.15, 0.28 N·m); no viscous term beyond that "
+             "model (damping 0); armature assumed by the rotor rule (1e-3 kg·m² per N·m of effort limit).",
+}
+_RULE_SOURCE = ("assumed, not identified: Coulomb 2 % of the URDF effort limit, viscous damping 0.5 % of it "
+                "per rad/s, armature 1e-3 kg·m² per N·m of it (reflected rotor inertia of a ~100:1 gear; "
+                "MuJoCo Menagerie's UR5e uses armature 0.1).")
+
+
+def unmodelled_source(robot_name: str) -> str:
+    """Where :func:`unmodelled_defaults` ``(robot_name)`` comes from (citation or the assumption used)."""
+    return _SOURCES.get(robot_name, _RULE_SOURCE)
+
+
+def unmodelled_defaults(robot_name: str) -> dict:
+    """Realistic unmodelled joint dynamics for the preset ``robot_name``: a spec for ``unmodelled=``.
+
+    * ``panda``: Coulomb friction identified by Gaz et al. (2019), "Dynamic identification of the
+      Franka Emika Panda robot with retrieval of feasible parameters using penalty-based optimization",
+      IEEE RA-L 4(4): F_c = φ1 / 2 of their sigmoid friction model; damping 0 (their model has none
+      beyond the sigmoid's slope); armature by the rotor rule below.
+    * ``two_link``: illustrative, the paper gives none (damping 0.5, armature 0.01, friction 1.0).
+    * every other preset (ur5, kinova, talos_arm, xarm7, z1): *assumed*, scaled from each joint's URDF
+      effort limit τ_max: Coulomb friction 2 % τ_max, viscous damping 0.5 % τ_max per rad/s,
+      armature 1e-3 τ_max kg·m² per N·m (reflected rotor inertia of a ~100:1 gear; MuJoCo Menagerie's
+      UR5e has armature 0.1 on every joint, the UR5 rule gives 0.15 / 0.028).
+
+    Parameters
+    ----------
+    robot_name:
+        A preset name (``hc.presets``).
+
+    Returns
+    -------
+    dict
+        ``{"damping": [...], "armature": [...], "friction": [...]}``, one float per joint (SI units).
+        :func:`unmodelled_source` says where the numbers come from.
+    """
+    from ..presets import presets
+
+    robot = presets[robot_name].nominal()
+    nv = robot.nv
+    if robot_name == "two_link":
+        return {"damping": [0.5] * nv, "armature": [0.01] * nv, "friction": [1.0] * nv}
+    effort = robot.effort_limit
+    if not np.all(np.isfinite(effort)):
+        raise ParameterError(f"robot {robot_name!r} has no effort limit on every joint ({effort.tolist()}); "
+                             "its unmodelled defaults cannot be scaled from them")
+    out = {k: (_RULE[k] * effort).tolist() for k in UNMODELLED_KEYS}
+    if robot_name == "panda":
+        out["friction"] = [0.5 * p for p in _GAZ_PHI1]
+        out["damping"] = [0.0] * nv
+    return out
+
+
+__all__ = ["UNMODELLED_KEYS", "FRICTION_VELOCITY", "Unmodelled", "unmodelled_spec", "parse_unmodelled",
+           "smooth_friction", "unmodelled_defaults", "unmodelled_source"]

@@ -54,6 +54,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("sweep", help="Monte Carlo campaign: controllers on sampled plants (local or Ray)")
     add_sweep_arguments(p)
     p.set_defaults(func=run_sweep)
+    from .cli_check import add_check_arguments, run_check
+
+    p = sub.add_parser("check", help="cross-check Pinocchio against MuJoCo on an arm (needs hybridctl[mujoco])")
+    add_check_arguments(p)
+    p.set_defaults(func=run_check)
     try:
         from .viz import add_replay_arguments, run_replay
 

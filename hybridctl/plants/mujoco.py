@@ -25,6 +25,7 @@ A MuJoCo load error reaches the user as :class:`~hybridctl.errors.URDFError` say
 
 from __future__ import annotations
 
+import re
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -126,11 +127,18 @@ def urdf_for_mujoco(robot) -> str:
     return ET.tostring(root, encoding="unicode")
 
 
+def _flat(exc) -> str:
+    return " ".join(str(exc).split()).rstrip(".")
+
+
 def _load_hint(message: str) -> str:
     low = message.lower()
+    found = re.search(r"Element name '([^']*)'", message)
+    link = f"link {found.group(1)!r}" if found and found.group(1) else "a link"
     if "mass and inertia" in low or "inertia must" in low or "mjminval" in low:
-        return ("a moving body has (near-)zero mass or inertia: give every link with a joint an <inertial>, "
-                "or raise MujocoPlant(boundinertia=...) / add a boundmass")
+        return (f"{link} moves but has (near-)zero mass or inertia: give it an <inertial> with mass > 0 in the "
+                "URDF, or pass MujocoPlant(boundmass=..., boundinertia=...) (MuJoCo then differs from "
+                "Pinocchio by that much)")
     if "triangle" in low or "inertia" in low:
         return "an <inertial> is not physical (its principal moments must satisfy the triangle inequality)"
     if "mimic" in low or "equality" in low:
@@ -146,7 +154,7 @@ def _set_damping(joint, b: float) -> None:
         joint.damping = b
 
 
-def build_mujoco_model(robot, *, boundinertia: float = BOUNDINERTIA, unmodelled=None):
+def build_mujoco_model(robot, *, boundinertia: float = BOUNDINERTIA, boundmass: float = 0.0, unmodelled=None):
     """The ``mujoco.MjModel`` of ``robot``'s URDF: see the module docstring for every setting.
 
     Parameters
@@ -155,6 +163,8 @@ def build_mujoco_model(robot, *, boundinertia: float = BOUNDINERTIA, unmodelled=
         RobotModel with a ``urdf_path``.
     boundinertia:
         Lower bound [kg·m²] on bodies' principal inertias (MuJoCo refuses point masses).
+    boundmass:
+        Lower bound [kg] on bodies' masses (default 0: none).
     unmodelled:
         An :class:`~hybridctl.plants.unmodelled.Unmodelled` (validated) or None.
 
@@ -170,9 +180,11 @@ def build_mujoco_model(robot, *, boundinertia: float = BOUNDINERTIA, unmodelled=
     try:
         spec = mujoco.MjSpec.from_string(xml)
     except Exception as exc:  # mujoco raises ValueError
-        raise URDFError(f"MuJoCo cannot parse {str(robot.urdf_path)!r}: {exc}; {_load_hint(str(exc))}") from exc
+        raise URDFError(f"MuJoCo cannot parse {str(robot.urdf_path)!r}: {_flat(exc)}; {_load_hint(str(exc))}") \
+            from exc
     spec.compiler.balanceinertia = False
     spec.compiler.boundinertia = float(boundinertia)
+    spec.compiler.boundmass = float(boundmass)
     spec.compiler.discardvisual = True
     spec.option.gravity = np.asarray(robot.gravity, dtype=float)
     spec.option.integrator = mujoco.mjtIntegrator.mjINT_RK4
@@ -189,7 +201,8 @@ def build_mujoco_model(robot, *, boundinertia: float = BOUNDINERTIA, unmodelled=
     try:
         return spec.compile()
     except Exception as exc:
-        raise URDFError(f"MuJoCo cannot load {str(robot.urdf_path)!r}: {exc}; {_load_hint(str(exc))}") from exc
+        raise URDFError(f"MuJoCo cannot load {str(robot.urdf_path)!r}: {_flat(exc)}; {_load_hint(str(exc))}") \
+            from exc
 
 
 def _joint_map(robot, mjmodel, mujoco):
@@ -238,6 +251,8 @@ class MujocoPlant:
         |v| above this [rad/s] counts as divergence (as does any non-finite state).
     boundinertia:
         Lower bound on bodies' principal inertias [kg·m²] (default 1e-10; MuJoCo refuses point masses).
+    boundmass:
+        Lower bound on bodies' masses [kg] (default 0; for URDFs with massless moving links).
 
     Raises
     ------
@@ -250,15 +265,17 @@ class MujocoPlant:
     name = "mujoco"
 
     def __init__(self, actual, *, substeps: int = 10, unmodelled=None, torque_limits=None,
-                 max_velocity: float = 1e4, boundinertia: float = BOUNDINERTIA):
+                 max_velocity: float = 1e4, boundinertia: float = BOUNDINERTIA, boundmass: float = 0.0):
         self._mj = import_mujoco()
         self.robot = as_robot_model(actual)
         self.substeps = count(substeps, "substeps")
         self.max_velocity = positive(max_velocity, "max_velocity")
-        self.boundinertia = positive(boundinertia, "boundinertia")
+        self.boundinertia = positive(boundinertia, "boundinertia", allow_zero=True)
+        self.boundmass = positive(boundmass, "boundmass", allow_zero=True)
         self.unmodelled = unmodelled_spec(unmodelled, self.robot.dof_names)
         self.limits = torque_limits_of(self.robot, torque_limits)
-        self.mjmodel = build_mujoco_model(self.robot, boundinertia=self.boundinertia, unmodelled=self.unmodelled)
+        self.mjmodel = build_mujoco_model(self.robot, boundinertia=self.boundinertia,
+                                          boundmass=self.boundmass, unmodelled=self.unmodelled)
         self.mjdata = self._mj.MjData(self.mjmodel)
         self._qs, self._qs_mj, self._qc, self._qc_mj, self._v, self._v_mj = _joint_map(
             self.robot, self.mjmodel, self._mj)
@@ -372,7 +389,8 @@ class MujocoPlant:
         """JSON-serialisable description, recorded in the result's metadata."""
         out = {"plant": self.name, "integrator": "MuJoCo RK4, zero-order hold", "substeps": self.substeps,
                "max_velocity": self.max_velocity, "mujoco": self._mj.__version__,
-               "boundinertia": self.boundinertia, "gravity": self.mjmodel.opt.gravity.tolist()}
+               "boundinertia": self.boundinertia, "boundmass": self.boundmass,
+               "gravity": self.mjmodel.opt.gravity.tolist()}
         if self.unmodelled is not None:
             out["unmodelled"] = self.unmodelled.as_dict()
             out["friction_model"] = "MuJoCo frictionloss (soft constraint)"

@@ -79,7 +79,7 @@ def _coefficient(value, key: str, dof_names) -> np.ndarray:
     if bad.any():
         j = int(np.argmax(bad))
         raise ParameterError(f"unmodelled {key!r} must be finite and >= 0 [{UNMODELLED_KEYS[key]}], got "
-                             f"{arr[j]!r} for joint {dof_names[j]!r}")
+                             f"{float(arr[j])!r} for joint {dof_names[j]!r}")
     return arr
 
 

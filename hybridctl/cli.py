@@ -8,6 +8,8 @@ Subcommands
     Simulate one preset or URDF with a controller and write run.npz, plot.png and summary.json.
 ``hybridctl sweep --robot NAME --controllers A,B --samples N --out DIR``
     A Monte Carlo campaign: every controller on the same sampled plants (local pool or Ray).
+``hybridctl check --robot NAME | --urdf PATH``
+    Cross-check Pinocchio against MuJoCo on an arm: M, nle, forward dynamics, a closed loop (needs ``mujoco``).
 ``hybridctl replay run.npz``
     Replay a saved result in meshcat (needs the ``viz`` extra).
 
@@ -19,11 +21,13 @@ the library functions take plain arguments and print through a ``log=`` callable
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 from ._version import __version__
 from .controllers import NAMES as CONTROLLERS
-from .errors import HybridCtlError
+from .errors import HybridCtlError, ParameterError
 
 DEFAULT_VIEWER_PORT = 7000
 
@@ -124,6 +128,52 @@ def _cmd_sweep(args) -> int:
     return 0
 
 
+# -- check ------------------------------------------------------------------------------------------------
+def _add_check(sub) -> None:
+    p = sub.add_parser("check", help="cross-check Pinocchio against MuJoCo on an arm (needs hybridctl[mujoco])")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--robot", help="a preset (hc.presets) or example-robot-data name, e.g. ur5, panda")
+    src.add_argument("--urdf", help="path of a URDF file (your own arm)")
+    p.add_argument("--lock-joints", default="", help="comma-separated joints to lock (e.g. gripper fingers)")
+    p.add_argument("--gravity", type=float, default=None, help="gravity magnitude [m/s^2] (default: the model's)")
+    p.add_argument("--samples", type=int, default=20, help="random states compared (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random states (default 0)")
+    p.add_argument("--tol", type=float, default=None,
+                   help="one tolerance for every quantity (default 1e-6: relative for M, nle, aba; rad for the loop)")
+    p.add_argument("--duration", type=float, default=0.5, help="closed-loop horizon [s] (default 0.5)")
+    p.add_argument("--substeps", type=int, default=10, help="integration steps per 1 ms period (default 10)")
+    p.add_argument("--json", default=None, help="also write the report as JSON to this file")
+    p.set_defaults(func=_cmd_check)
+
+
+def _check_robot(args):
+    """The RobotModel that ``--robot`` / ``--urdf`` (with ``--lock-joints``, ``--gravity``) names."""
+    from .models import load_model
+    from .presets import presets
+
+    lock = tuple(j.strip() for j in (args.lock_joints or "").split(",") if j.strip())
+    if args.robot and args.robot in presets and not lock and args.gravity is None:
+        return presets[args.robot].nominal()
+    return load_model(args.robot or args.urdf, lock_joints=lock, gravity=args.gravity, load_geometry=False)
+
+
+def _cmd_check(args) -> int:
+    """Run ``hybridctl check``; returns 0 when every gap is within tolerance, 1 otherwise."""
+    from .check import TOLERANCES, cross_check
+
+    tol = None
+    if args.tol is not None:
+        if not args.tol > 0:
+            raise ParameterError(f"--tol must be > 0, got {args.tol}")
+        tol = {k: args.tol for k in TOLERANCES}
+    report = cross_check(_check_robot(args), samples=args.samples, seed=args.seed, T=args.duration,
+                         substeps=args.substeps, tolerances=tol)
+    print(report.table())
+    if args.json:
+        Path(args.json).write_text(json.dumps(report.as_dict(), indent=2))
+    return 0 if report.ok else 1
+
+
 # -- replay -----------------------------------------------------------------------------------------------
 def add_replay_arguments(parser: argparse.ArgumentParser) -> argparse.ArgumentParser:
     """Add the arguments of ``hybridctl replay`` to ``parser`` (a subparser); returns it."""
@@ -170,7 +220,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="hybridctl", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"hybridctl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_reproduce, _add_run, _add_sweep, _add_replay):
+    for add in (_add_reproduce, _add_run, _add_sweep, _add_check, _add_replay):
         add(sub)
     return parser
 

@@ -28,6 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import plants
 from .errors import HybridCtlError, OptionalDependencyError, ParameterError
 
 FORMAT = "hybridctl-campaign-1"
@@ -95,7 +96,9 @@ def _experiment(preset, scen, actual, sample: dict, task: dict):
     """The preset's experiment on this sample's plant, with the scenario's disturbance scale and sensors."""
     from .plants import MeasurementModel
 
-    exp = preset.experiment(actual=actual, T=task["duration"], dt=task["dt"], torque_limits=scen.torque_limits)
+    exp = preset.experiment(actual=actual, T=task["duration"], dt=task["dt"], torque_limits=scen.torque_limits,
+                            plant=task.get("plant") or scen.plant, unmodelled=scen.unmodelled,
+                            substeps=scen.substeps)
     changes = {}
     if scen.disturbance_scale != 1.0:
         changes["disturbance"] = lambda t, d=exp.disturbance, k=scen.disturbance_scale: k * d(t)
@@ -177,8 +180,11 @@ def _config(robot, scenario, controllers, samples, duration, seed, dt) -> dict:
 def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, duration: float = 5.0,
           seed: int = 0, scenario: str = "default", backend: str = "local", workers: int | None = None,
           address: str | None = None, dt: float = 1e-3, force: bool = False, resume: bool = False,
-          progress: bool | None = None, log=print) -> dict:
-    """Run a campaign (module docstring); returns the summary dict."""
+          progress: bool | None = None, plant: str | None = None, log=print) -> dict:
+    """Run a campaign (module docstring); returns the summary dict.
+
+    ``plant`` overrides the scenario's simulator (a key of :data:`hybridctl.plants.REGISTRY`).
+    """
     from . import scenarios as sc
     from .controllers import NAMES
     from .presets import presets
@@ -207,7 +213,12 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
             raise OptionalDependencyError('the Ray backend needs Ray: pip install "hybridctl[cluster]"') from None
         if address:
             _check_reachable(address)  # before anything is written
+    if plant is not None and plant not in plants.REGISTRY:
+        raise ParameterError(f"unknown plant {plant!r}; valid plants are {sorted(plants.REGISTRY)}")
+    plant = plant or scen.plant
     cfg = _config(robot, scen.name, controllers, samples, duration, seed, dt)
+    if plant != "pinocchio":
+        cfg["plant"] = plant
     out = Path(out)
     jsonl, meta = out / "samples.jsonl", out / "campaign.json"
     done: set = set()
@@ -229,8 +240,8 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
                                 "pass --force to overwrite")
     out.mkdir(parents=True, exist_ok=True)
     _write_json(meta, {"config": cfg, "status": "incomplete", "started": time.time()})
-    tasks = [{"scenario": scen.name, "controller": c, "sample": scen.sample(i, seed), "duration": duration, "dt": dt}
-             for i in range(samples) for c in controllers if (i, c) not in done]
+    tasks = [{"scenario": scen.name, "controller": c, "sample": scen.sample(i, seed), "duration": duration, "dt": dt,
+              "plant": plant} for i in range(samples) for c in controllers if (i, c) not in done]
     bar = _bar(len(tasks), progress)
     t0 = time.perf_counter()
     gen = _local(tasks, workers) if backend == "local" else _ray(tasks, address, workers)

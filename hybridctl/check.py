@@ -117,7 +117,7 @@ class _Gap:
 
 def _closed_loop(robot, plant_mj, T: float, dt: float, substeps: int) -> tuple[float, int, float]:
     """Computed torque of ``robot`` on itself on both plants: (max |Δq| [rad], joint index, time [s])."""
-    from .ctc import ComputedTorque
+    from .controllers.ctc import ComputedTorque
     from .plants import PinocchioPlant
     from .simulate import simulate
     from .trajectories import sum_of_sines

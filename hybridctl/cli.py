@@ -63,6 +63,20 @@ def add_viz_arguments(parser) -> None:
     group.add_argument("--no-wait", action="store_true", help="with --viz: exit at the end instead of serving on")
 
 
+def _add_plant_arguments(p, *, unmodelled: bool) -> None:
+    from .plants import REGISTRY as PLANTS
+
+    p.add_argument("--plant", default=None if not unmodelled else "pinocchio", choices=sorted(PLANTS),
+                   help="the simulator of the actual arm (default: pinocchio" + ("" if unmodelled else
+                                                                                 ", or the scenario's") + ")")
+    if unmodelled:
+        p.add_argument("--unmodelled", default=None, metavar="SPEC",
+                       help="joint dynamics only the plant has: damping=N·m·s/rad,armature=kg·m²,friction=N·m, "
+                            "a scalar or one value per joint separated by ':' (default: none)")
+        p.add_argument("--substeps", type=int, default=None, help="plant integration steps per control period "
+                       "(default: 1 for pinocchio, 10 for mujoco)")
+
+
 def _add_run(sub) -> None:
     p = sub.add_parser("run", help="simulate a preset or URDF with a controller")
     g = p.add_mutually_exclusive_group(required=True)
@@ -76,6 +90,7 @@ def _add_run(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the perturbation and the network")
     p.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
     p.add_argument("--no-limits", action="store_true", help="do not clamp torques to the effort limits")
+    _add_plant_arguments(p, unmodelled=True)
     p.add_argument("--out", default=None, help="folder for run.npz, plot.png and summary.json")
     add_viz_arguments(p)
     p.set_defaults(func=_cmd_run)
@@ -87,7 +102,8 @@ def _cmd_run(args) -> int:
     viz = {"port": args.port, "open": args.open, "speed": args.viz_speed} if args.viz else False
     r, _ = run(robot=args.robot, urdf=args.urdf, actual_urdf=args.actual, perturb_spec=args.perturb,
                controller=args.controller, duration=args.duration, seed=args.seed, out=args.out, dt=args.dt,
-               torque_limits=False if args.no_limits else None, viz=viz)
+               torque_limits=False if args.no_limits else None, viz=viz, plant=args.plant,
+               unmodelled=args.unmodelled, substeps=args.substeps)
     if viz and viz.get("live") is not None:
         if args.no_wait:
             viz["live"].viewer.close()
@@ -111,6 +127,7 @@ def _add_sweep(sub) -> None:
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--workers", type=int, default=None, help="processes / Ray CPUs (default: up to 2)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    _add_plant_arguments(p, unmodelled=False)
     p.add_argument("--out", required=True)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--force", action="store_true", help="overwrite an existing output folder")
@@ -124,7 +141,7 @@ def _cmd_sweep(args) -> int:
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     sweep(args.out, robot=args.robot, controllers=controllers, samples=args.samples, duration=args.duration,
           seed=args.seed, scenario=args.scenario, backend=args.backend, workers=args.workers,
-          address=args.address, dt=args.dt, force=args.force, resume=args.resume)
+          address=args.address, dt=args.dt, force=args.force, resume=args.resume, plant=args.plant)
     return 0
 
 

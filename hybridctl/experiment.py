@@ -25,6 +25,7 @@ from .controllers import REGISTRY
 from .controllers import make as make_controller
 from .errors import ParameterError
 from .models import RobotModel
+from .plants import make as make_plant
 from .simulate import simulate
 
 
@@ -69,6 +70,9 @@ class Experiment:
         Clamp torques to the URDF effort limits.
     measure:
         Optional measurement model (``measure(k, t, q, v)``), e.g. sensor noise.
+    plant, plant_options:
+        The simulator that steps ``actual`` (a key of :data:`hybridctl.plants.REGISTRY`) and its options
+        (``substeps``, ``unmodelled`` dynamics the nominal model never sees, ``max_velocity``, ...).
     meta:
         Recorded in every result's metadata.
     """
@@ -86,6 +90,8 @@ class Experiment:
     dt: float = 1e-3
     torque_limits: bool = True
     measure: Any = None
+    plant: str = "pinocchio"
+    plant_options: dict = dataclasses.field(default_factory=dict)
     meta: dict = dataclasses.field(default_factory=dict)
 
     def controller(self, name: str, *, seed: int = 0, **overrides):
@@ -100,16 +106,30 @@ class Experiment:
         """A copy with some fields changed (e.g. ``actual=exp.nominal, disturbance=None`` for the floor)."""
         return dataclasses.replace(self, **changes)
 
+    def make_plant(self, **options):
+        """A fresh plant of ``actual``: :attr:`plant` with :attr:`plant_options` (``options`` on top)."""
+        if not isinstance(self.actual, RobotModel) and hasattr(self.actual, "step"):
+            if options:
+                raise ParameterError(f"actual is a ready plant ({self.actual!r}); it takes no options {options}")
+            return self.actual
+        opts = {"torque_limits": None if self.torque_limits else False, **self.plant_options, **options}
+        return make_plant(self.plant, self.actual, **opts)
+
     def run(self, controller, *, T: float | None = None, plant=None, **simulate_kw):
-        """Simulate ``controller`` on this experiment (``plant`` replaces ``actual`` for this run only)."""
+        """Simulate ``controller`` on this experiment: on ``plant`` if given, else on :meth:`make_plant`.
+
+        The plant options ``substeps``, ``torque_limits`` and ``max_velocity`` may be given here too.
+        """
+        options = {k: simulate_kw.pop(k) for k in ("substeps", "torque_limits", "max_velocity") if k in simulate_kw}
+        if plant is None:
+            plant = self.make_plant(**options)
+        elif options:
+            raise ParameterError(f"{sorted(options)} configure the plant: set them on {plant!r}")
         kw = {"q0": self.q0, "v0": self.v0, "disturbance": self.disturbance, "dt": self.dt,
               "measure": self.measure}
-        target = self.actual if plant is None else plant
-        if isinstance(target, RobotModel) or hasattr(target, "nq") and not hasattr(target, "step"):
-            kw["torque_limits"] = None if self.torque_limits else False
         meta = {**self.meta, **simulate_kw.pop("meta", {})}
         kw.update(simulate_kw)
-        return simulate(target, controller, self.reference, T=self.T if T is None else T, meta=meta, **kw)
+        return simulate(plant, controller, self.reference, T=self.T if T is None else T, meta=meta, **kw)
 
 
-__all__ = ["Experiment"]
+__all__ = ["Experiment", "controller_keywords"]

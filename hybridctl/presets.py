@@ -239,11 +239,15 @@ class Preset:
         return q0, v0
 
     def experiment(self, seed: int = 0, *, actual=None, load_geometry: bool = False, T: float | None = None,
-                   dt: float = 1e-3, torque_limits: bool | None = None, **perturbation):
+                   dt: float = 1e-3, torque_limits: bool | None = None, plant: str = "pinocchio",
+                   unmodelled=None, substeps: int | None = None, **perturbation):
         """This preset's :class:`~hybridctl.experiment.Experiment`, each part computed once.
 
         ``actual`` replaces the default perturbed arm (seeded by ``seed``; ``perturbation`` keywords
-        override the preset's, as in :meth:`actual`).
+        override the preset's, as in :meth:`actual`). ``plant`` names the simulator
+        (:data:`hybridctl.plants.REGISTRY`), ``unmodelled`` the joint damping, armature and friction
+        only the plant has (see :func:`hybridctl.plants.unmodelled_spec`), ``substeps`` its integration
+        steps per control period (default: the plant's).
         """
         from .experiment import Experiment
 
@@ -257,7 +261,8 @@ class Preset:
             name=self.name, nominal=nominal, actual=actual, reference=ref,
             disturbance=self.disturbance(nominal, torque_scale=scale), q0=q0, v0=v0, torque_scale=scale,
             controller_params=self.controller_params(scale), T=self.T if T is None else T, dt=dt,
-            torque_limits=self.torque_limits if torque_limits is None else torque_limits,
+            torque_limits=self.torque_limits if torque_limits is None else torque_limits, plant=plant,
+            plant_options={k: v for k, v in (("unmodelled", unmodelled), ("substeps", substeps)) if v is not None},
             meta={"preset": self.name, "seed": seed})
 
 

@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import FrameNotFoundError, ParameterError
+from .plants import parse_unmodelled
 
 PERTURB_KEYS = {"mass": "mass_scale", "length": "length_scale", "inertia": "inertia_scale",
                 "spread": "mass_spread", "com": "com_spread", "seed": "seed"}
@@ -86,8 +87,13 @@ def _actual_arm(preset, nominal, actual_urdf, perturb_spec, load_geometry: bool)
 def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str | None = None,
         perturb_spec: str | None = None, controller: str = "hybrid", duration: float | None = None,
         seed: int = 0, out=None, dt: float = 1e-3, torque_limits: bool | None = None, viz=False,
-        log=print):
-    """Run one simulation; returns (SimResult, summary dict). Writes into ``out`` when given."""
+        plant: str = "pinocchio", unmodelled=None, substeps: int | None = None, log=print):
+    """Run one simulation; returns (SimResult, summary dict). Writes into ``out`` when given.
+
+    ``plant`` names the simulator (:data:`hybridctl.plants.REGISTRY`), ``unmodelled`` the joint damping,
+    armature and friction only the plant has (a dict or ``"damping=0.5,friction=1.0"``), ``substeps`` its
+    integration steps per control period.
+    """
     from .plots import plot_tracking
     from .presets import presets
     from .trajectories import check_limits
@@ -98,8 +104,10 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     load_geometry = bool(viz)
     nominal = preset.nominal(load_geometry=load_geometry)
     act = _actual_arm(preset, nominal, actual_urdf, perturb_spec, load_geometry)
+    if isinstance(unmodelled, str):
+        unmodelled = parse_unmodelled(unmodelled)
     exp = preset.experiment(seed, actual=act, load_geometry=load_geometry, T=duration, dt=dt,
-                            torque_limits=torque_limits)
+                            torque_limits=torque_limits, plant=plant, unmodelled=unmodelled, substeps=substeps)
     if not preset.paper:
         check_limits(exp.reference, nominal, exp.T)  # before simulating: which joint, when
     ctrl = exp.controller(controller, seed=seed)
@@ -117,7 +125,7 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
                 meta={"controller_name": controller, "preset_fields": dataclasses.asdict(preset)})
     wall = time.perf_counter() - t0
     summary = r.summary()
-    summary.update({"robot": preset.name, "controller": controller, "seed": seed, "duration": exp.T,
+    summary.update({"robot": preset.name, "controller": controller, "seed": seed, "duration": exp.T, "plant": plant,
                     "nominal_urdf": str(nominal.urdf_path), "actual_urdf": str(exp.actual.urdf_path),
                     "wall_time": wall, "effort_limit": [None if not np.isfinite(x) else float(x)
                                                         for x in nominal.effort_limit]})

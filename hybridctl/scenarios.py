@@ -17,7 +17,11 @@ import dataclasses
 import numpy as np
 
 from .errors import ModelNotFoundError
-from .plants import MeasurementModel  # noqa: F401  (its home is plants/; kept here for callers)
+from .plants import (
+    MeasurementModel,  # noqa: F401  (its home is plants/; kept here for callers)
+    unmodelled_defaults,
+    unmodelled_source,
+)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,6 +41,11 @@ class Scenario:
     delay: measurement delay in control periods (the controller sees the state of k periods ago).
     torque_limits: clamp to the URDF effort limits.
     T: horizon [s] (None: the campaign's --duration).
+    plant: the simulator (a key of :data:`hybridctl.plants.REGISTRY`).
+    unmodelled: joint damping, armature and friction only the plant has (None: none), as for
+        :func:`hybridctl.plants.unmodelled_spec`; ``notes`` say where the values come from.
+    substeps: the plant's integration steps per control period (None: the plant's default).
+    notes: free text (sources of the values).
     """
 
     name: str
@@ -52,6 +61,10 @@ class Scenario:
     delay: int = 0
     torque_limits: bool = True
     T: float | None = None
+    plant: str = "pinocchio"
+    unmodelled: dict | None = None
+    substeps: int | None = None
+    notes: str = ""
 
     def sample(self, index: int, seed: int) -> dict:
         """Plant parameters of sample ``index`` for campaign ``seed`` (JSON-serialisable, reproducible)."""
@@ -88,6 +101,11 @@ def _build() -> dict[str, Scenario]:
         out[f"{name}/delayed"] = dataclasses.replace(base, name=f"{name}/delayed", delay=2)
         out[f"{name}/heavy"] = dataclasses.replace(base, name=f"{name}/heavy", mass_spread=0.4,
                                                    disturbance_scale=3.0)
+        # the joint friction, damping and rotor inertia real arms have and no URDF carries; the smooth
+        # friction law of the Pinocchio plant is stiff on light wrists, hence 10 RK4 steps per period
+        out[f"{name}/unmodelled"] = dataclasses.replace(
+            base, name=f"{name}/unmodelled", unmodelled=unmodelled_defaults(name), substeps=10,
+            notes=unmodelled_source(name))
     out["two_link/paper"] = Scenario(name="two_link/paper", preset="two_link", mass_spread=0.0, com_spread=0.0,
                                      mass_scale=2.0, length_scale=1.2, torque_limits=False)
     return out

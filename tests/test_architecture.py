@@ -144,3 +144,9 @@ def test_every_docs_citation_resolves():
         cited |= set(re.findall(r"docs/design\.md#([\w\-]+)", path.read_text()))
     assert cited, "nothing cites docs/design.md"
     assert cited <= anchors, sorted(cited - anchors)
+
+
+def test_nothing_in_the_package_uses_a_deprecated_shim():
+    """The deprecation shims are for users: the package's own modules import the new homes."""
+    users = [m for m, deps in GRAPH.items() if deps & SHIMS]
+    assert not users, {m: sorted(GRAPH[m] & SHIMS) for m in users}

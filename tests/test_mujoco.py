@@ -99,13 +99,14 @@ _MASSLESS = """<robot name="massless"><link name="base"/>
  <inertia ixx="0.1" iyy="0.1" izz="0.1" ixy="0" ixz="0" iyz="0"/></inertial></link>
 <joint name="j2" type="revolute"><parent link="l1"/><child link="tip"/><axis xyz="0 0 1"/>
  <limit lower="-1" upper="1" effort="1" velocity="1"/></joint>
-<link name="tip"/></robot>"""
+<link name="tip"><inertial><mass value="0"/><inertia ixx="0.01" iyy="0.01" izz="0.01" ixy="0" ixz="0" iyz="0"/>
+ </inertial></link></robot>"""
 
 
 def test_urdf_mujoco_cannot_load(tmp_path):
     path = tmp_path / "massless.urdf"
     path.write_text(_MASSLESS)
-    robot = hc.load_model(path)  # Pinocchio takes it
+    robot = hc.load_model(path)  # Pinocchio takes it: a massless tip with rotational inertia keeps M regular
     with pytest.raises(hc.URDFError, match=r"link 'tip' moves but has \(near-\)zero mass.*boundmass"):
         hc.MujocoPlant(robot)
     plant = hc.MujocoPlant(robot, boundmass=1e-3, boundinertia=1e-6)  # the way out the message names works

@@ -177,3 +177,50 @@ def test_describe_records_them():
     desc = hc.PinocchioPlant(robot, unmodelled={"friction": 1.0}).describe()
     assert desc["unmodelled"]["friction"] == [1.0, 1.0] and "tanh" in desc["friction_model"]
     assert "unmodelled" not in hc.PinocchioPlant(robot).describe()
+
+
+# -- wiring: scenarios, experiments and the command line ---------------------------------------------
+def test_every_preset_has_an_unmodelled_scenario():
+    import hybridctl.scenarios as sc
+
+    for name in hc.presets:
+        scen = sc.get("unmodelled", name)
+        assert scen.unmodelled is not None and scen.notes, name
+        assert len(scen.unmodelled["friction"]) == hc.presets[name].nominal().nv
+
+
+def test_experiment_plant_options_reach_the_plant():
+    exp = hc.presets["two_link"].experiment(unmodelled={"damping": 0.5}, substeps=2)
+    plant = exp.make_plant()
+    assert isinstance(plant, hc.PinocchioPlant) and plant.substeps == 2
+    assert plant.describe()["unmodelled"]["damping"] == [0.5, 0.5]
+    rigid = hc.presets["two_link"].experiment()
+    a, b = (e.run(e.controller("ctc"), T=0.2) for e in (exp, rigid))
+    assert not np.allclose(a.q, b.q)  # the damping acts on the plant ...
+    assert a.meta["controller"] == b.meta["controller"]  # ... and the controller never sees it
+
+
+def test_cli_run_with_mujoco_and_unmodelled(tmp_path):
+    from hybridctl.cli import main
+
+    out = tmp_path / "run"
+    assert main(["run", "--robot", "two_link", "--controller", "ctc", "--duration", "0.1", "--plant", "mujoco",
+                 "--unmodelled", "damping=0.5,friction=0.2", "--out", str(out)]) == 0
+    r = hc.SimResult.load(out / "run.npz")
+    assert r.meta["plant"]["plant"] == "mujoco" and r.meta["plant"]["unmodelled"]["friction"] == [0.2, 0.2]
+
+
+def test_cli_unknown_unmodelled_key_is_a_one_line_error(capsys):
+    from hybridctl.cli import main
+
+    assert main(["run", "--robot", "two_link", "--duration", "0.1", "--unmodelled", "dampin=0.5"]) == 2
+    assert "unrecognized keywords ['dampin']" in capsys.readouterr().err
+
+
+def test_sweep_over_the_unmodelled_scenario(tmp_path):
+    from hybridctl.campaign import sweep
+
+    summary = sweep(tmp_path / "s", robot="two_link", scenario="unmodelled", controllers=("ctc",), samples=2,
+                    duration=0.2, workers=1, log=lambda *a: None)
+    stats = summary["controllers"]["ctc"]
+    assert stats["runs"] == 2 and stats["error_fraction"] == 0 and summary["complete"]

@@ -12,18 +12,35 @@ matrix inequality (17).
 2
 """
 
-from . import disturbances, plants, trajectories  # noqa: E402
+from . import (
+    controllers,
+    design,
+    disturbances,
+    metrics,
+    plants,
+    scenarios,
+    trajectories,
+)
 from ._version import __version__
-from .controllers import ComputedTorque  # noqa: E402
-from .errors import *  # noqa: E402,F403
-from .errors import __all__ as _errors_all  # noqa: E402
-from .models import RobotModel, load_model  # noqa: E402
-from .perturb import perturb  # noqa: E402
-from .plants import MeasurementModel, MujocoPlant, PinocchioPlant  # noqa: E402
-from .presets import presets  # noqa: E402  (the registry; shadows the submodule name on purpose)
-from .protocol import Controller, ControllerBase, Plant  # noqa: E402
-from .results import SimResult  # noqa: E402
-from .simulate import simulate  # noqa: E402
+from .certify import Certificate, Spread, certify
+from .controllers import (  # the old top-level names of these modules
+    ComputedTorque,
+    HybridConfig,
+    HybridController,
+    network,
+    robust,
+)
+from .design import HinfDesign, design_hinf
+from .errors import *  # noqa: F403
+from .errors import __all__ as _errors_all
+from .experiment import Experiment
+from .models import RobotModel, load_model
+from .perturb import perturb
+from .plants import MeasurementModel, MujocoPlant, PinocchioPlant
+from .presets import presets  # the registry; shadows the submodule name on purpose
+from .protocol import Controller, ControllerBase, ControllerFactory, Plant
+from .results import SimResult
+from .simulate import simulate
 
 __all__ = [
     "__version__",
@@ -31,37 +48,43 @@ __all__ = [
     "RobotModel",
     "perturb",
     "presets",
+    "Experiment",
     "ComputedTorque",
+    "HybridController",
+    "HybridConfig",
     "Controller",
     "ControllerBase",
+    "ControllerFactory",
     "Plant",
     "PinocchioPlant",
     "MujocoPlant",
     "MeasurementModel",
-    "plants",
     "simulate",
     "SimResult",
+    "design_hinf",
+    "HinfDesign",
+    "certify",
+    "Certificate",
+    "Spread",
+    "controllers",
+    "plants",
+    "design",
+    "metrics",
+    "scenarios",
     "trajectories",
     "disturbances",
+    "network",
+    "robust",
     *_errors_all,
 ]
 
+#: Modules loaded on first use: the user-facing layers (matplotlib, meshcat, Ray behind them) and the
+#: deprecated flat name of the baselines.
+_LAZY = ("viz", "plots", "campaign", "runner", "reproduce", "check", "cli", "baselines")
 
-def __getattr__(name):  # lazy imports: modules being written by other parts of the package
-    if name in ("design_hinf", "HinfDesign"):
-        from . import design
 
-        return getattr(design, name)
-    if name in ("HybridController",):
-        from .controllers import HybridController
-
-        return HybridController
-    if name in ("network", "robust"):
-        import importlib
-
-        return importlib.import_module(f".controllers.{name}", __name__)
-    if name in ("viz", "plots", "metrics", "design", "baselines", "campaign", "scenarios",
-                "controllers", "runner", "reproduce"):
+def __getattr__(name):
+    if name in _LAZY:
         import importlib
 
         return importlib.import_module(f".{name}", __name__)

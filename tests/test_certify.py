@@ -152,3 +152,12 @@ def test_spread_parse_and_errors():
         Box(edot=-0.5)
     ur5 = Spread.from_preset(hc.presets["ur5"])
     assert ur5.payload == pytest.approx(1.0) and ur5.payload_frame == "tool0"
+
+
+def test_hybrid_controller_runs_under_a_certificate(nominal, cert):
+    """HybridController(nominal, certificate=cert) takes the certificate's P, structure, gains and sgn switching."""
+    ctrl = hc.HybridController(nominal, certificate=cert)
+    np.testing.assert_array_equal(ctrl.P, cert.P)
+    assert ctrl.config.switch == "sign"
+    with pytest.raises(hc.ParameterError, match="not both"):
+        hc.HybridController(nominal, ctrl.config, certificate=cert)

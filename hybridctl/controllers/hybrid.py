@@ -351,6 +351,10 @@ class HybridController(ControllerBase):
     config:
         A :class:`HybridConfig` (from :func:`designed_config` or :func:`paper_config`). Default
         ``designed_config(robot, **overrides)``.
+    certificate:
+        A :class:`~hybridctl.certify.Certificate`: the controller runs with its gains, uncertainty
+        structure, verified P and sgn switching (Theorem 1 assumes sgn), so (24) holds with its ρ on
+        the plants and the error box it certifies.
     **overrides:
         Without ``config``: keywords of :func:`designed_config` (the fields below), from which the
         other defaults are derived. With ``config``: fields replaced as given
@@ -407,7 +411,11 @@ class HybridController(ControllerBase):
 
     name = "hybrid"
 
-    def __init__(self, robot, config: HybridConfig | None = None, **overrides):
+    def __init__(self, robot, config: HybridConfig | None = None, *, certificate=None, **overrides):
+        if certificate is not None:  # its gains, structure, P and sgn switching; explicit overrides win
+            if config is not None:
+                raise ParameterError("give a config or a certificate, not both")
+            overrides = {**certificate.controller_keywords(), **overrides}
         if config is None:
             config = designed_config(robot, **overrides)
         elif overrides:

@@ -10,6 +10,9 @@ Subcommands
     A Monte Carlo campaign: every controller on the same sampled plants (local pool or Ray).
 ``hybridctl check --robot NAME | --urdf PATH``
     Cross-check Pinocchio against MuJoCo on an arm: M, nle, forward dynamics, a closed loop (needs ``mujoco``).
+``hybridctl certify --robot NAME [--spread mass=0.2,com=0.005,payload=1.2@frame]``
+    What Theorem 1 guarantees for a parameter spread: the covering structure, a verified P, ρ, or the largest
+    certifiable fraction (see :mod:`hybridctl.certify`).
 ``hybridctl replay run.npz``
     Replay a saved result in meshcat (needs the ``viz`` extra).
 

@@ -857,6 +857,31 @@ def design_hinf(
     """
     t0 = time.perf_counter()
     s = _structure(n=n, Kp=Kp, Kv=Kv, Q=Q, R=R, D=D, Ea=Ea, Eb=Eb, xi=xi, mu=mu, zeta=zeta)
+    req = _request(s, gamma, objective, solver, margin_fraction, rtol, surface, t0)
+    return _DESIGNERS[req.objective](req)
+
+
+@dataclass(frozen=True, eq=False)
+class _Request:
+    """Validated arguments of one :func:`design_hinf` call."""
+
+    s: _Structure
+    gamma: float
+    objective: str
+    solver: str | None
+    theta: float
+    rtol: float
+    surface: object
+    t0: float
+
+    @property
+    def g(self) -> float:
+        """γ⁻², the coefficient of B0 B0ᵀ in C."""
+        return self.gamma**-2
+
+
+def _request(s, gamma, objective, solver, margin_fraction, rtol, surface, t0) -> _Request:
+    """Validate the options of :func:`design_hinf` (ParameterError naming the bad value)."""
     gamma = positive(gamma, "gamma")
     rtol = positive(rtol, "rtol", allow_zero=True)
     theta = positive(margin_fraction, "margin_fraction")
@@ -868,101 +893,123 @@ def design_hinf(
         raise ParameterError(
             f"solver={solver!r} applies to objective='margin' only; 'boundary' uses the Hamiltonian"
         )
-    g = gamma**-2
+    return _Request(s, gamma, objective, solver, theta, rtol, surface, t0)
 
-    def result(P, residual, status, solver_name, t_max):
-        note = "" if residual <= 0 else f"; residual {residual:+.3g} accepted (≤ rtol·‖Q‖₂)"
-        return HinfDesign(
-            P=P,
-            rho=attenuation_level(gamma, s.xi, s.Eb),
-            gamma=gamma,
-            xi=s.xi,
-            mu=s.mu,
-            zeta=s.zeta,
-            Kp=s.Kp,
-            Kv=s.Kv,
-            Q=s.Q,
-            R=s.R,
-            D=s.D,
-            Ea=s.Ea,
-            Eb=s.Eb,
-            residual=residual,
-            status=status + note,
-            solver=solver_name,
-            solve_time=time.perf_counter() - t0,
-            objective=objective,
-            margin=_margin_of(s, P, gamma),
-            max_margin=t_max,
-        )
 
-    if objective == "surface":
-        Lam = default_surface(s.Kp, s.Kv) if surface is None else as_matrix(surface, s.n, "surface")
-        failures = []
-        for name in _solver_list(solver):
-            try:
-                status, t, P, note = _solve_surface(s, g, Lam, theta, name)
-            except SolverError as exc:
-                failures.append(str(exc))
-                continue
-            if t is not None and t <= 0:
-                raise InfeasibleDesign(_infeasible_message(
-                    s, gamma, f"with the sliding surface fixed to ė = −Λe, Λ = {np.diag(Lam).round(4).tolist()}, "
-                    f"the largest margin is t* = {t:.3g} ≤ 0 (objective='margin' leaves the surface free)"))
-            if P is None:
-                failures.append(f"{name}: status {status!r}")
-                continue
-            ok, residual, reason = _check(s, P, gamma, rtol)
-            if ok:
-                return result(P, residual, note, name, t)
-            failures.append(f"{name} (t* = {t:.3g}): {reason}")
-        raise SolverError("no solver produced a verified P for (17) with objective='surface': " + "; ".join(failures))
+def _result(req: _Request, P, residual, status, solver_name, t_max) -> HinfDesign:
+    """The verified design as an :class:`HinfDesign` (margin recomputed in numpy)."""
+    s, gamma = req.s, req.gamma
+    note = "" if residual <= 0 else f"; residual {residual:+.3g} accepted (≤ rtol·‖Q‖₂)"
+    return HinfDesign(
+        P=P,
+        rho=attenuation_level(gamma, s.xi, s.Eb),
+        gamma=gamma,
+        xi=s.xi,
+        mu=s.mu,
+        zeta=s.zeta,
+        Kp=s.Kp,
+        Kv=s.Kv,
+        Q=s.Q,
+        R=s.R,
+        D=s.D,
+        Ea=s.Ea,
+        Eb=s.Eb,
+        residual=residual,
+        status=status + note,
+        solver=solver_name,
+        solve_time=time.perf_counter() - req.t0,
+        objective=req.objective,
+        margin=_margin_of(s, P, gamma),
+        max_margin=t_max,
+    )
 
-    if objective == "boundary":
-        _, P, why = _riccati(s, g)
-        if P is None:
-            raise InfeasibleDesign(_infeasible_message(s, gamma, why))
-        ok, residual, reason = _check(s, P, gamma, rtol)
-        if not ok:
-            raise SolverError(f"the Riccati solution of (17) failed the numpy verification: {reason}")
-        return result(P, residual, why, "hamiltonian", math.nan)
 
-    failures: list[str] = []
-    infeasible_claims: list[str] = []
-    for name in _solver_list(solver):
+def _design_surface(req: _Request) -> HinfDesign:
+    """objective='surface': P-coordinate LMI with P_ve = P_vv Λ, analytic centre (module docstring)."""
+    s, gamma = req.s, req.gamma
+    Lam = default_surface(s.Kp, s.Kv) if req.surface is None else as_matrix(req.surface, s.n, "surface")
+    failures = []
+    for name in _solver_list(req.solver):
         try:
-            status, t, X = _solve_margin(s, g, name)
+            status, t, P, note = _solve_surface(s, req.g, Lam, req.theta, name)
         except SolverError as exc:
             failures.append(str(exc))
             continue
-        if status not in _OK or t is None or X is None:
+        if t is not None and t <= 0:
+            raise InfeasibleDesign(_infeasible_message(
+                s, gamma, f"with the sliding surface fixed to ė = −Λe, Λ = {np.diag(Lam).round(4).tolist()}, "
+                f"the largest margin is t* = {t:.3g} ≤ 0 (objective='margin' leaves the surface free)"))
+        if P is None:
             failures.append(f"{name}: status {status!r}")
             continue
-        if t <= 0:
-            infeasible_claims.append(f"{name} finds the largest margin t* = {t:.3g} ≤ 0 (status {status})")
-            if status == "optimal":
-                break
-            continue
-        # Stage 2: analytic centre of {f(X) ⪯ −θ t* I}, started from the Riccati point X₊ at ½(1 + θ) t*.
-        X0 = _riccati(s, g, shift=0.5 * (1 + theta) * t)[0]
-        if X0 is None:
-            if not _riccati_feasible(s, g):
-                infeasible_claims.append(f"{name}: margin t* = {t:.3g} > 0, but the Hamiltonian test says no")
-                break
-            X0 = X  # the solver's point: strictly feasible for θ t* unless t* is badly off
-        try:
-            Xc, steps = _analytic_centre(s, g, theta * t, X0)
-        except SolverError as exc:
-            failures.append(f"{name} (status {status}, t* = {t:.3g}): {exc}")
-            continue
-        P = np.linalg.inv(Xc)
-        P = 0.5 * (P + P.T)
-        ok, residual, reason = _check(s, P, gamma, rtol)
+        ok, residual, reason = _check(s, P, gamma, req.rtol)
         if ok:
-            return result(P, residual, f"{status}; analytic centre in {steps} Newton steps", name, t)
-        failures.append(f"{name} (status {status}, t* = {t:.3g}): {reason}")
+            return _result(req, P, residual, note, name, t)
+        failures.append(f"{name} (t* = {t:.3g}): {reason}")
+    raise SolverError("no solver produced a verified P for (17) with objective='surface': " + "; ".join(failures))
+
+
+def _design_boundary(req: _Request) -> HinfDesign:
+    """objective='boundary': the stabilising solution of 𝓛(P) = 0 (Hamiltonian, no solver)."""
+    s, gamma = req.s, req.gamma
+    _, P, why = _riccati(s, req.g)
+    if P is None:
+        raise InfeasibleDesign(_infeasible_message(s, gamma, why))
+    ok, residual, reason = _check(s, P, gamma, req.rtol)
+    if not ok:
+        raise SolverError(f"the Riccati solution of (17) failed the numpy verification: {reason}")
+    return _result(req, P, residual, why, "hamiltonian", math.nan)
+
+
+def _margin_attempt(req: _Request, name: str):
+    """One solver's try at objective='margin': ("ok", HinfDesign), ("infeasible", why, final) or ("fail", why)."""
+    s, g, theta = req.s, req.g, req.theta
+    try:
+        status, t, X = _solve_margin(s, g, name)
+    except SolverError as exc:
+        return "fail", str(exc)
+    if status not in _OK or t is None or X is None:
+        return "fail", f"{name}: status {status!r}"
+    if t <= 0:
+        return "infeasible", f"{name} finds the largest margin t* = {t:.3g} ≤ 0 (status {status})", status == "optimal"
+    # Stage 2: analytic centre of {f(X) ⪯ −θ t* I}, started from the Riccati point X₊ at ½(1 + θ) t*.
+    X0 = _riccati(s, g, shift=0.5 * (1 + theta) * t)[0]
+    if X0 is None:
+        if not _riccati_feasible(s, g):
+            return "infeasible", f"{name}: margin t* = {t:.3g} > 0, but the Hamiltonian test says no", True
+        X0 = X  # the solver's point: strictly feasible for θ t* unless t* is badly off
+    try:
+        Xc, steps = _analytic_centre(s, g, theta * t, X0)
+    except SolverError as exc:
+        return "fail", f"{name} (status {status}, t* = {t:.3g}): {exc}"
+    P = np.linalg.inv(Xc)
+    P = 0.5 * (P + P.T)
+    ok, residual, reason = _check(s, P, req.gamma, req.rtol)
+    if ok:
+        return "ok", _result(req, P, residual, f"{status}; analytic centre in {steps} Newton steps", name, t)
+    return "fail", f"{name} (status {status}, t* = {t:.3g}): {reason}"
+
+
+def _design_margin(req: _Request) -> HinfDesign:
+    """objective='margin': max-margin LMI in X = P⁻¹ (cvxpy), then the analytic centre (numpy Newton)."""
+    failures: list[str] = []
+    infeasible_claims: list[str] = []
+    for name in _solver_list(req.solver):
+        kind, *rest = _margin_attempt(req, name)
+        if kind == "ok":
+            return rest[0]
+        if kind == "fail":
+            failures.append(rest[0])
+            continue
+        infeasible_claims.append(rest[0])
+        if rest[1]:
+            break
     if infeasible_claims:
-        raise InfeasibleDesign(_infeasible_message(s, gamma, "; ".join(infeasible_claims)))
+        raise InfeasibleDesign(_infeasible_message(req.s, req.gamma, "; ".join(infeasible_claims)))
     raise SolverError("no solver produced a verified P for (17): " + "; ".join(failures))
+
+
+_DESIGNERS = {"margin": _design_margin, "boundary": _design_boundary, "surface": _design_surface}
 
 
 # --------------------------------------------------------------------------------------------------

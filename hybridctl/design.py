@@ -89,6 +89,24 @@ Selection rule (``objective=``)
     the surface is whatever P happens to give (for the designed two-link structure: rate 2.02 for
     ``"margin"``, 1.28 for ``"boundary"``, against the CTC's slow pole 2.09).
 
+Decoupled joints
+----------------
+With diagonal gains, Q, R, E_a = α[Kp, Kv], E_b = αI and D = [0; I] (the designed configuration),
+every matrix of (17) has diagonal n×n blocks, so in the per-joint order (e_j, ė_j) the problem is n
+independent 2×2 ones. In general the joints split into the connected components of the pattern of
+A0, C, Q, Q̄, R (and Λ for ``"surface"``); call the state indices of component c ``I_c = [J_c, n + J_c]``.
+Restricting P (or X) to the block-diagonal form loses nothing: for S = diag(σ, σ) with σ = ±1
+constant on each component, S commutes with the data, so X ↦ S X S maps {f(X) ⪯ −t I, X ≻ 0}, the
+barrier and the surface constraint ``P_ve = P_vv Λ`` onto themselves. The average of S X S over all
+2^r such S is X with its cross-component entries zeroed; it is feasible with the same t (the set is
+convex), so the largest margin t* is attained block-diagonally and equals the smallest t* of the
+blocks; the analytic centres and the stabilising Riccati solution are unique, hence S-invariant,
+hence block diagonal, and the barrier separates into a sum over blocks. So each distinct block is
+solved once (2×2 for the designed configuration instead of one 2n×2n SDP), with the blocks sharing
+t*, and P is assembled and verified in numpy on the full (17). For n ≤ 7 (every bundled robot) the
+full formulation is kept, so those results are unchanged bit for bit; the tests check that both
+formulations give the same P to solver tolerance.
+
 Feasibility helpers
 -------------------
 :func:`min_feasible_gamma` (γ⁻² enters C linearly: one LMI maximising g = γ⁻²) and
@@ -680,42 +698,225 @@ def default_surface(Kp: np.ndarray, Kv: np.ndarray) -> np.ndarray:
     return np.diag(slow)
 
 
-def _solve_surface(s: _Structure, g: float, Lam: np.ndarray, theta: float, solver: str):
-    """Stages 1 and 2 of ``"surface"`` (P-coordinate LMI). Returns (status, t*, P or None, note)."""
-    import cvxpy as cp
+class _SurfaceLMI:
+    """The P-coordinate LMI of ``"surface"`` for one structure: stage 1 (max t) and stage 2 (centre)."""
 
-    n, m = s.n, 2 * s.n
-    C = s.C(g)
-    w, V = np.linalg.eigh(C)
-    if w.min() < -1e-9 * max(1.0, abs(w).max()):
-        raise ParameterError(
-            "objective='surface' needs C = B0(γ⁻²I − 2R⁻¹ + ζ²R⁻¹EbᵀEbR⁻¹)B0ᵀ + (ξ⁻²+μ²+ζ⁻²)DDᵀ ⪰ 0 "
-            f"(its smallest eigenvalue is {w.min():.4g}); use objective='margin' or a smaller gamma")
-    keep = w > 1e-12 * max(1.0, w.max())
-    Ch = V[:, keep] * np.sqrt(w[keep])  # C = Ch Chᵀ
-    Qb = s.Qbar()
-    P = cp.Variable((m, m), symmetric=True)
-    t = cp.Variable()
+    def __init__(self, s: _Structure, g: float, Lam: np.ndarray):
+        import cvxpy as cp
 
-    def block(tv):
-        top = P @ s.A0 + s.A0.T @ P + Qb + tv * np.eye(m)
+        n, m = s.n, 2 * s.n
+        C = s.C(g)
+        w, V = np.linalg.eigh(C)
+        if w.min() < -1e-9 * max(1.0, abs(w).max()):
+            raise ParameterError(
+                "objective='surface' needs C = B0(γ⁻²I − 2R⁻¹ + ζ²R⁻¹EbᵀEbR⁻¹)B0ᵀ + (ξ⁻²+μ²+ζ⁻²)DDᵀ ⪰ 0 "
+                f"(its smallest eigenvalue is {w.min():.4g}); use objective='margin' or a smaller gamma")
+        keep = w > 1e-12 * max(1.0, w.max())
+        self.Ch = V[:, keep] * np.sqrt(w[keep])  # C = Ch Chᵀ
+        self.s, self.m, self.Qb = s, m, s.Qbar()
+        self.P = cp.Variable((m, m), symmetric=True)
+        self.cons = [self.P[n:, :n] == self.P[n:, n:] @ Lam, self.P >> 0]
+
+    def block(self, tv):
+        """[[P A0 + A0ᵀ P + Q̄ + t I, P C_h], [C_hᵀ P, −I]] as a symmetric cvxpy expression."""
+        import cvxpy as cp
+
+        P, A0, Ch = self.P, self.s.A0, self.Ch
+        top = P @ A0 + A0.T @ P + self.Qb + tv * np.eye(self.m)
         return _sym(cp.bmat([[top, P @ Ch], [Ch.T @ P, -np.eye(Ch.shape[1])]]))
 
-    cons = [P[n:, :n] == P[n:, n:] @ Lam, P >> 0]
-    prob = cp.Problem(cp.Maximize(t), [block(t) << 0, *cons])
-    status = _solve(prob, solver)
-    if status not in _OK or t.value is None:
-        return status, None, None, ""
-    t_star = float(t.value)
-    if t_star <= 0:
+    def max_margin(self, solver: str) -> tuple[str, float | None]:
+        """Stage 1: (status, t*) of max t s.t. block(t) ⪯ 0 and the surface constraint."""
+        import cvxpy as cp
+
+        t = cp.Variable()
+        status = _solve(cp.Problem(cp.Maximize(t), [self.block(t) << 0, *self.cons]), solver)
+        return status, (None if status not in _OK or t.value is None else float(t.value))
+
+    def centre(self, tau: float, solver: str) -> tuple[str, np.ndarray | None]:
+        """Stage 2: (status, P) of max log det(−block(τ)) + log det P under the surface constraint."""
+        import cvxpy as cp
+
+        prob = cp.Problem(cp.Maximize(cp.log_det(-self.block(tau)) + cp.log_det(self.P)), self.cons)
+        status = _solve(prob, solver)
+        if status not in _OK or self.P.value is None:
+            return status, None
+        return status, 0.5 * (self.P.value + self.P.value.T)
+
+
+def _solve_surface(s: _Structure, g: float, Lam: np.ndarray, theta: float, solver: str):
+    """Stages 1 and 2 of ``"surface"`` (P-coordinate LMI). Returns (status, t*, P or None, note)."""
+    lmi = _SurfaceLMI(s, g, Lam)
+    status, t_star = lmi.max_margin(solver)
+    if t_star is None or t_star <= 0:
         return status, t_star, None, ""
-    M = block(theta * t_star)
-    prob2 = cp.Problem(cp.Maximize(cp.log_det(-M) + cp.log_det(P)), cons)
-    status2 = _solve(prob2, solver)
-    if status2 not in _OK or P.value is None:
+    status2, Pv = lmi.centre(theta * t_star, solver)
+    if Pv is None:
         return status2, t_star, None, ""
-    Pv = 0.5 * (P.value + P.value.T)
     return status, t_star, Pv, f"{status}; analytic centre ({status2})"
+
+
+# --------------------------------------------------------------------------------------------------
+# Decoupled joints: (17) as independent blocks
+# --------------------------------------------------------------------------------------------------
+
+_DENSE_MAX_N = 7
+"""Up to this n (every bundled robot: two-link, UR5, Panda) the full 2n×2n formulation is solved even
+when the joints decouple, so recorded results stay bit-for-bit; above it the blocks are solved apart."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Split:
+    """Joints of a structure that (17) does not couple, grouped into blocks.
+
+    ``index[c]`` are the state indices ``[J_c, n + J_c]`` of block c, ``subs[u]`` the distinct
+    sub-structures (blocks with identical data share one), ``which[c]`` the sub-structure of block c,
+    ``surfaces[u]`` the Λ block of sub-structure u (None unless objective 'surface').
+    """
+
+    index: tuple
+    subs: tuple
+    which: tuple
+    surfaces: tuple
+
+    def assemble(self, n: int, parts) -> np.ndarray:
+        """The 2n×2n block-diagonal matrix (in the original state order) with block c = parts[which[c]]."""
+        out = np.zeros((2 * n, 2 * n))
+        for idx, u in zip(self.index, self.which):
+            out[np.ix_(idx, idx)] = parts[u]
+        return out
+
+    def describe(self) -> str:
+        return f"{len(self.index)} decoupled blocks, {len(self.subs)} distinct"
+
+
+def _coupling(s: _Structure, g: float, Lam) -> np.ndarray:
+    """n×n pattern: joints i, j are coupled when any of A0, C, Q, Q̄ (in any of the four n×n blocks),
+    R or Λ has an exactly nonzero (i, j) entry."""
+    n = s.n
+    W = np.abs(s.A0) + np.abs(s.C(g)) + np.abs(s.Qbar()) + np.abs(s.Q)
+    W = W[:n, :n] + W[:n, n:] + W[n:, :n] + W[n:, n:] + np.abs(s.R)
+    if Lam is not None:
+        W = W + np.abs(Lam)
+    return (W + W.T) != 0
+
+
+def _sub_structure(s: _Structure, J: np.ndarray) -> _Structure:
+    """The structure of the joints J alone; uncertainty channels that do not touch J are dropped
+    (they add nothing to D Dᵀ, E_aᵀE_a or E_bᵀE_b on J)."""
+    idx = np.concatenate([J, s.n + J])
+    D, Ea, Eb = s.D[idx], s.Ea[:, idx], s.Eb[:, J]
+    used = np.flatnonzero(np.any(D != 0, axis=0) | np.any(Ea != 0, axis=1) | np.any(Eb != 0, axis=1))
+    used = used if used.size else np.array([0])
+    return _Structure(
+        n=len(J), Kp=s.Kp[np.ix_(J, J)], Kv=s.Kv[np.ix_(J, J)], Q=s.Q[np.ix_(idx, idx)],
+        R=s.R[np.ix_(J, J)], D=D[:, used], Ea=Ea[used], Eb=Eb[used], xi=s.xi, mu=s.mu, zeta=s.zeta,
+        A0=s.A0[np.ix_(idx, idx)], B0=np.vstack([np.zeros((len(J), len(J))), np.eye(len(J))]),
+    )  # fmt: skip
+
+
+def _split(s: _Structure, g: float, Lam=None) -> _Split | None:
+    """The decoupled blocks of (17), or None when n ≤ _DENSE_MAX_N or the joints form one block.
+
+    Why no solution is lost (module docstring, "Decoupled joints"): with the data block diagonal,
+    S = diag(σ, σ), σ = ±1 per block, maps the feasible set, the barrier and the surface constraint
+    onto themselves; averaging over all S keeps feasibility (convexity) and zeroes the cross-block
+    entries, and the unique centre / Riccati solution is S-invariant, hence block diagonal.
+    """
+    if s.n <= _DENSE_MAX_N:
+        return None
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    count, labels = connected_components(csr_matrix(_coupling(s, g, Lam)), directed=False)
+    if count < 2:
+        return None
+    index, which, subs, surfaces, seen = [], [], [], [], {}
+    for c in range(count):
+        J = np.flatnonzero(labels == c)
+        sub = _sub_structure(s, J)
+        lam = None if Lam is None else Lam[np.ix_(J, J)]
+        key = b"|".join(np.ascontiguousarray(a).tobytes() + str(np.shape(a)).encode() for a in (
+            sub.Kp, sub.Kv, sub.Q, sub.R, sub.D, sub.Ea, sub.Eb, () if lam is None else lam))
+        if key not in seen:
+            seen[key] = len(subs)
+            subs.append(sub)
+            surfaces.append(lam)
+        index.append(np.concatenate([J, s.n + J]))
+        which.append(seen[key])
+    return _Split(tuple(index), tuple(subs), tuple(which), tuple(surfaces))
+
+
+def _boundary_split(s: _Structure, g: float, split: _Split) -> tuple[np.ndarray | None, str]:
+    """Riccati boundary P of every block, assembled; (None, reason) if a block has none."""
+    parts = []
+    for sub in split.subs:
+        _, P, why = _riccati(sub, g)
+        if P is None:
+            return None, f"{why} (in a block of joints, {split.describe()})"
+        parts.append(P)
+    return split.assemble(s.n, parts), f"stabilizing_solution; {split.describe()}"
+
+
+def _margin_split(req: _Request, split: _Split, name: str):
+    """objective='margin' on decoupled blocks, same contract as :func:`_margin_attempt`.
+
+    Stage 1: t* = min over blocks of each block's largest margin (the LMIs share t). Stage 2: the
+    barrier is a sum over blocks, so the centre at θ t* is the block-diagonal matrix of block centres.
+    """
+    g, theta, ts, status = req.g, req.theta, [], "optimal"
+    for sub in split.subs:
+        try:
+            st, t, _ = _solve_margin(sub, g, name)
+        except SolverError as exc:
+            return "fail", str(exc)
+        if st not in _OK or t is None:
+            return "fail", f"{name}: status {st!r} ({split.describe()})"
+        status = st if st != "optimal" else status
+        ts.append(t)
+    t = min(ts)
+    if t <= 0:
+        return "infeasible", f"{name} finds the largest margin t* = {t:.3g} ≤ 0 in a block ({split.describe()})", True
+    parts, steps = [], 0
+    for sub in split.subs:
+        X0 = _riccati(sub, g, shift=0.5 * (1 + theta) * t)[0]
+        if X0 is None:
+            return "fail", f"{name}: no Riccati start point at ½(1 + θ) t* in a block ({split.describe()})"
+        try:
+            Xc, k = _analytic_centre(sub, g, theta * t, X0)
+        except SolverError as exc:
+            return "fail", f"{name} (t* = {t:.3g}, {split.describe()}): {exc}"
+        parts.append(np.linalg.inv(Xc))
+        steps = max(steps, k)
+    P = split.assemble(req.s.n, parts)
+    P = 0.5 * (P + P.T)
+    ok, residual, reason = _check(req.s, P, req.gamma, req.rtol)
+    if ok:
+        note = f"{status}; analytic centre in ≤ {steps} Newton steps per block; {split.describe()}"
+        return "ok", _result(req, P, residual, note, name, t)
+    return "fail", f"{name} (t* = {t:.3g}, {split.describe()}): {reason}"
+
+
+def _surface_split(req: _Request, split: _Split, name: str):
+    """objective='surface' on decoupled blocks: (status, t*, P or None, note) as :func:`_solve_surface`."""
+    lmis = [_SurfaceLMI(sub, req.g, lam) for sub, lam in zip(split.subs, split.surfaces)]
+    ts = []
+    for lmi in lmis:
+        status, t = lmi.max_margin(name)
+        if t is None:
+            return status, None, None, ""
+        ts.append(t)
+    t = min(ts)
+    if t <= 0:
+        return status, t, None, ""
+    parts = []
+    for lmi in lmis:
+        status2, P = lmi.centre(req.theta * t, name)
+        if P is None:
+            return status2, t, None, ""
+        parts.append(P)
+    P = split.assemble(req.s.n, parts)
+    return status, t, 0.5 * (P + P.T), f"{status}; analytic centre ({status2}); {split.describe()}"
 
 
 # --------------------------------------------------------------------------------------------------
@@ -928,10 +1129,14 @@ def _design_surface(req: _Request) -> HinfDesign:
     """objective='surface': P-coordinate LMI with P_ve = P_vv Λ, analytic centre (module docstring)."""
     s, gamma = req.s, req.gamma
     Lam = default_surface(s.Kp, s.Kv) if req.surface is None else as_matrix(req.surface, s.n, "surface")
+    split = _split(s, req.g, Lam)
     failures = []
     for name in _solver_list(req.solver):
         try:
-            status, t, P, note = _solve_surface(s, req.g, Lam, req.theta, name)
+            if split is None:
+                status, t, P, note = _solve_surface(s, req.g, Lam, req.theta, name)
+            else:
+                status, t, P, note = _surface_split(req, split, name)
         except SolverError as exc:
             failures.append(str(exc))
             continue
@@ -952,7 +1157,11 @@ def _design_surface(req: _Request) -> HinfDesign:
 def _design_boundary(req: _Request) -> HinfDesign:
     """objective='boundary': the stabilising solution of 𝓛(P) = 0 (Hamiltonian, no solver)."""
     s, gamma = req.s, req.gamma
-    _, P, why = _riccati(s, req.g)
+    split = _split(s, req.g)
+    if split is None:
+        _, P, why = _riccati(s, req.g)
+    else:
+        P, why = _boundary_split(s, req.g, split)
     if P is None:
         raise InfeasibleDesign(_infeasible_message(s, gamma, why))
     ok, residual, reason = _check(s, P, gamma, req.rtol)
@@ -994,8 +1203,9 @@ def _design_margin(req: _Request) -> HinfDesign:
     """objective='margin': max-margin LMI in X = P⁻¹ (cvxpy), then the analytic centre (numpy Newton)."""
     failures: list[str] = []
     infeasible_claims: list[str] = []
+    split = _split(req.s, req.g)
     for name in _solver_list(req.solver):
-        kind, *rest = _margin_attempt(req, name)
+        kind, *rest = _margin_attempt(req, name) if split is None else _margin_split(req, split, name)
         if kind == "ok":
             return rest[0]
         if kind == "fail":

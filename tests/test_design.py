@@ -526,3 +526,72 @@ def test_surface_objective_infeasible_is_an_error():
     with pytest.raises(hc.InfeasibleDesign):
         design_hinf(n=2, Kp=100, Kv=50, Q=20, R=10, D=[0, 0, 5, 5], Ea=[0, 0, 10, 10], Eb=[1, 1], gamma=0.4,
                     objective="surface")
+
+
+# -- decoupled joints (diagonal gains): blocks solved apart, nothing lost ---------------------------
+
+
+def designed_structure(n, kp=None, kv=None):
+    """The inputs HybridController's designed configuration passes to design_hinf (designed_defaults)."""
+    Kp = np.diag(np.linspace(60.0, 140.0, n) if kp is None else kp)
+    Kv = np.diag(np.linspace(30.0, 70.0, n) if kv is None else kv)
+    return dict(n=n, Kp=Kp, Kv=Kv, Q=20.0, R=10.0, D=np.vstack([np.zeros((n, n)), np.eye(n)]),
+                Ea=0.1 * np.hstack([Kp, Kv]), Eb=0.1 * np.eye(n), gamma=0.4)
+
+
+@pytest.mark.parametrize("objective", hd.OBJECTIVES)
+def test_decoupled_blocks_lose_nothing(objective, monkeypatch):
+    """n = 8 with per-joint gains: the block-by-block design equals the full 2n×2n one (to solver tolerance).
+
+    The full problem is solved with the decoupling switched off: its P is block diagonal by itself
+    (cross-joint entries at solver-tolerance level), and its largest margin t* equals the smallest
+    block margin, i.e. restricting P to the block-diagonal form loses nothing.
+    """
+    n = 8
+    kw = designed_structure(n)
+    split = hd.design_hinf(**kw, objective=objective)
+    assert "8 decoupled blocks, 8 distinct" in split.status
+    monkeypatch.setattr(hd, "_DENSE_MAX_N", 100)
+    full = hd.design_hinf(**kw, objective=objective)
+    assert "decoupled" not in full.status
+    scale = np.abs(full.P).max()
+    joint = np.r_[np.arange(n), np.arange(n)]  # joint of each state coordinate
+    cross = joint[:, None] != joint[None, :]
+    # "surface" centres come from cvxpy's log-det (objective to ~1e-8, so P to ~1e-4); "margin" from Newton
+    tol = {"boundary": 1e-9, "margin": 1e-5, "surface": 1e-3}[objective]
+    assert np.abs(full.P[cross]).max() <= 1e-5 * scale
+    assert np.all(split.P[cross] == 0)
+    np.testing.assert_allclose(split.P, full.P, rtol=0, atol=tol * scale)
+    if objective != "boundary":
+        assert split.max_margin == pytest.approx(full.max_margin, rel=1e-5)
+
+    def lhs(P):
+        A0, B0 = a0b0(kw["Kp"], kw["Kv"])
+        return hand_lhs(P, A0, B0, 20 * np.eye(2 * n), 10 * np.eye(n), kw["D"], kw["Ea"], kw["Eb"], 0.4, 1, 1, 1)
+
+    assert np.linalg.eigvalsh(lhs(split.P)).max() <= 1e-7 * 20 and np.linalg.eigvalsh(split.P).min() > 0
+    if objective == "surface":  # the block centre is at least as central: barrier −log det(−𝓛 − τI) − log det P
+        tau = 0.5 * full.max_margin
+
+        def barrier(P):
+            return -np.linalg.slogdet(-lhs(P) - tau * np.eye(2 * n))[1] - np.linalg.slogdet(P)[1]
+
+        assert barrier(split.P) <= barrier(full.P) + 1e-6
+
+
+def test_split_finds_the_coupled_groups():
+    """Joints coupled through Q (here 0–3 and 5–6) form one block; identical blocks share one solve."""
+    n = 9
+    kw = designed_structure(n, kp=np.full(n, 100.0), kv=np.full(n, 50.0))
+    Q = 20.0 * np.eye(2 * n)
+    Q[0, 3] = Q[3, 0] = Q[n + 5, 6] = Q[6, n + 5] = 1.0
+    s = hd._structure(**{k: v for k, v in dict(kw, Q=Q).items() if k != "gamma"}, xi=1.0, mu=1.0, zeta=1.0)
+    split = hd._split(s, 0.4**-2)
+    groups = sorted(sorted(int(i) for i in idx if i < n) for idx in split.index)
+    assert groups == [[0, 3], [1], [2], [4], [5, 6], [7], [8]]
+    assert len(split.subs) == 3  # the single joints are identical; {0, 3} and {5, 6} differ in where Q couples
+    assert {sub.D.shape for sub in split.subs} == {(2, 1), (4, 2)}  # channels of other joints dropped
+    d = hd.design_hinf(**dict(kw, Q=Q), objective="margin")
+    assert "7 decoupled blocks, 3 distinct" in d.status and d.residual < 0
+    coupled = hd.design_hinf(**dict(generic(8), gamma=0.4), objective="boundary")  # dense Q: one block
+    assert "decoupled" not in coupled.status

@@ -150,7 +150,8 @@ SOLVERS = ("CLARABEL", "SCS")
 
 _SCALES = ("D", "both")
 _METHODS = ("lmi", "riccati")
-_DEFAULT_RTOL = 1e-7  # accepted positive residual of (17), relative to ‖Q‖₂
+_DEFAULT_RTOL = 1e-7  # accepted positive residual of (17), relative to ‖Q̄‖₂ = ‖Q + μ⁻²E_aᵀE_a‖₂
+_BALANCED = 1e6  # ‖Q̄‖₂ / ‖C‖₂ within [1/_BALANCED, _BALANCED]: solved as given, else normalised
 _IMAG_AXIS_TOL = 1e-10  # |Re λ(H)| below this (relative to ‖H‖₁) counts as on the imaginary axis
 
 
@@ -407,7 +408,7 @@ class HinfDesign:
     Eb: np.ndarray
     """Uncertainty input matrix E_b of Assumption 4, shape (k, n)."""
     residual: float
-    """λ_max(𝓛(P)) of (17), recomputed in numpy at construction; ≤ 0 (or ≤ rtol·‖Q‖₂, reported in status)."""
+    """λ_max(𝓛(P)) of (17), recomputed in numpy at construction; ≤ 0 (or ≤ rtol·‖Q + μ⁻²E_aᵀE_a‖₂, in status)."""
     status: str
     """cvxpy status (or ``"stabilizing_solution"``), plus a note if a tiny residual > 0 was accepted."""
     solver: str
@@ -476,17 +477,19 @@ class HinfDesign:
 
 
 def _riccati(
-    s: _Structure, g: float, d_scale: float = 1.0, ea_scale: float = 1.0, shift: float = 0.0
+    s: _Structure, g: float, d_scale: float = 1.0, ea_scale: float = 1.0, shift: float = 0.0, q_shift: float = 0.0
 ) -> tuple[np.ndarray | None, np.ndarray | None, str]:
     """Maximal solution X₊ of f(X) + shift·I = 0 and P = X₊⁻¹ for γ⁻² = g: (X₊, P, "stabilizing_solution").
 
     ``shift = 0`` gives the stabilising solution of 𝓛(P) = 0 (objective ``"boundary"``); ``shift = τ``
     gives the largest X with ``X 𝓛(P) X ⪯ −τ I``. Returns (None, None, reason) when no X₊ ≻ 0 exists,
-    i.e. when (17) (with the shift) is not strictly feasible.
+    i.e. when (17) (with the shift) is not strictly feasible. ``q_shift = τ`` adds τI to Q̄, so that
+    P solves 𝓛(P) = −τI. When X₊ is unbounded (V2 numerically singular: Q̄ nearly singular), X₊ is
+    None but P = V2 V1⁻¹ is still returned if V1 is well conditioned and P ≻ 0.
     """
     m = 2 * s.n
     C = s.C(g, d_scale) + shift * np.eye(m)
-    Qb = s.Qbar(ea_scale)
+    Qb = s.Qbar(ea_scale) if q_shift == 0 else s.Qbar(ea_scale) + q_shift * np.eye(m)
     H = np.block([[s.A0, C], [-Qb, -s.A0.T]])
     eig = np.linalg.eigvals(H)
     min_re = float(np.abs(eig.real).min()) if np.all(np.isfinite(eig)) else 0.0
@@ -508,7 +511,7 @@ def _riccati(
     V1, V2 = U[:m, :m], U[m:, :m]
     # X₊ = V1 V2⁻¹; V2 is invertible when H has no imaginary eigenvalue (definite quadratic term Q̄).
     if np.linalg.cond(V2) > 1e12:
-        return None, None, f"the stable subspace is ill-conditioned (cond V2 = {np.linalg.cond(V2):.3g})"
+        return None, *_riccati_p_only(V1, V2)
     X = np.linalg.solve(V2.T, V1.T).T
     X = 0.5 * (X + X.T)
     lam = np.linalg.eigvalsh(X)
@@ -523,6 +526,18 @@ def _riccati(
         )
     P = np.linalg.solve(V1.T, V2.T).T  # = X₊⁻¹, computed from the subspace directly
     return X, 0.5 * (P + P.T), "stabilizing_solution"
+
+
+def _riccati_p_only(V1: np.ndarray, V2: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """P = V2 V1⁻¹ when X₊ = V1 V2⁻¹ is numerically unbounded: (P, status) or (None, reason)."""
+    why = f"the stable subspace is ill-conditioned (cond V2 = {np.linalg.cond(V2):.3g})"
+    if np.linalg.cond(V1) > 1e12:
+        return None, why + f" and cond V1 = {np.linalg.cond(V1):.3g}"
+    P = np.linalg.solve(V1.T, V2.T).T
+    P = 0.5 * (P + P.T)
+    if np.linalg.eigvalsh(P).min() <= 0:
+        return None, why + f"; P = V2 V1⁻¹ is not positive definite (λ_min = {np.linalg.eigvalsh(P).min():.3g})"
+    return P, "stabilizing_solution (X₊ unbounded: P = V2 V1⁻¹ is nearly singular)"
 
 
 def _riccati_feasible(s: _Structure, g: float, d_scale: float = 1.0, ea_scale: float = 1.0) -> bool:
@@ -931,13 +946,48 @@ def _margin_of(s: _Structure, P: np.ndarray, gamma: float) -> float:
     return float(-np.linalg.eigvalsh(0.5 * (XLX + XLX.T)).max())
 
 
+def _tolerance(s: _Structure, rtol: float) -> float:
+    """Accepted positive residual of (17): rtol times ‖Q̄‖₂, the size of its constant term Q + μ⁻²E_aᵀE_a."""
+    return rtol * float(np.linalg.norm(s.Qbar(), 2))
+
+
+def _certificate(s: _Structure, gamma: float, rtol: float) -> tuple[np.ndarray, float] | None:
+    """A P verified in numpy to satisfy (17) strictly, or None: the stabilising solutions of
+    𝓛(P) = −τI for τ = ‖Q̄‖₂·10⁻ʲ, j = 1 … 8 (P_τ exists for every τ below the best margin of (17)).
+    Used before any InfeasibleDesign, so that a numerical failure is never reported as infeasibility."""
+    scale = float(np.linalg.norm(s.Qbar(), 2))
+    for j in range(1, 9):
+        tau = scale * 10.0**-j
+        P = _riccati(s, gamma**-2, q_shift=tau)[1]
+        if P is not None and _check(s, P, gamma, rtol)[0] and _lhs_max(s, P, gamma) < 0:
+            return P, tau
+    return None
+
+
+def _lhs_max(s: _Structure, P: np.ndarray, gamma: float) -> float:
+    return float(np.linalg.eigvalsh(_lhs(s, P, gamma)).max())
+
+
+def _feasible_but(s: _Structure, gamma: float, rtol: float, what: str) -> SolverError | None:
+    """SolverError saying (17) is feasible (certificate found) although ``what`` failed; None if no certificate."""
+    cert = _certificate(s, gamma, rtol)
+    if cert is None:
+        return None
+    P, tau = cert
+    return SolverError(
+        f"(17) is feasible (P with 𝓛(P) = −{tau:.3g}·I, λ_min(P) = {np.linalg.eigvalsh(P).min():.3g}, verified in "
+        f"numpy), but {what}; this is numerical (e.g. Q̄ = Q + μ⁻²E_aᵀE_a nearly singular: "
+        f"cond {np.linalg.cond(s.Qbar()):.3g}), try objective='surface' or 'boundary'"
+    )
+
+
 def _check(s: _Structure, P: np.ndarray, gamma: float, rtol: float) -> tuple[bool, float, str]:
     """Numpy verification of a candidate P: (ok, residual, reason)."""
     if not np.all(np.isfinite(P)):
         return False, math.inf, "P is not finite"
     lam_P = float(np.linalg.eigvalsh(P).min())
     residual = float(np.linalg.eigvalsh(_lhs(s, P, gamma)).max())
-    tol = rtol * np.linalg.norm(s.Q, 2)
+    tol = _tolerance(s, rtol)
     if lam_P <= 0:
         return False, residual, f"P is not positive definite (λ_min(P) = {lam_P:.3g})"
     if residual > tol:
@@ -1031,8 +1081,9 @@ def design_hinf(
     margin_fraction:
         θ in (0, 1) of ``"margin"``: P is the analytic centre of the set with margin ≥ θ·t*.
     rtol:
-        A positive residual λ_max(𝓛(P)) ≤ rtol·‖Q‖₂ (solver / rounding tolerance) is accepted and
-        noted in ``status``; anything larger is never returned.
+        A positive residual λ_max(𝓛(P)) ≤ rtol·‖Q̄‖₂, Q̄ = Q + μ⁻²E_aᵀE_a the constant term of (17)
+        (solver / rounding tolerance), is accepted and noted in ``status``; anything larger is never
+        returned.
 
     Returns
     -------
@@ -1043,9 +1094,11 @@ def design_hinf(
     ------
     InfeasibleDesign
         (17) has no solution P ≻ 0; the message gives the smallest feasible γ and the largest
-        feasible uncertainty scale for the other parameters fixed.
+        feasible uncertainty scale for the other parameters fixed. Never raised when a P
+        satisfying (17) strictly is found in numpy (stabilising solutions of 𝓛(P) = −τI).
     SolverError
-        Every solver failed, or returned a P that fails the numpy verification although (17) is feasible.
+        Every solver failed, or returned a P that fails the numpy verification although (17) is
+        feasible (the message then says so and quotes the certificate).
     ParameterError, ShapeError
         Invalid input (non-Hurwitz A0, Q or R not SPD, non-positive γ, ξ, μ, ζ, wrong shapes).
 
@@ -1059,7 +1112,44 @@ def design_hinf(
     t0 = time.perf_counter()
     s = _structure(n=n, Kp=Kp, Kv=Kv, Q=Q, R=R, D=D, Ea=Ea, Eb=Eb, xi=xi, mu=mu, zeta=zeta)
     req = _request(s, gamma, objective, solver, margin_fraction, rtol, surface, t0)
-    return _DESIGNERS[req.objective](req)
+    k = _normalisation(s, req.g)
+    if k == 0:
+        return _DESIGNERS[req.objective](req)
+    return _unscaled(req, k)
+
+
+def _normalisation(s: _Structure, g: float) -> int:
+    """k of the factor α = 4ᵏ that balances ‖Q̄‖₂ against ‖C‖₂; 0 when they are within _BALANCED.
+
+    (17) is homogeneous: with Q, R, E_a, E_b divided by α, D multiplied and γ divided by √α,
+    Q̄ → Q̄/α, C → αC and 𝓛(αP') = α 𝓛'(P'), so P = αP' (and the margin t = t'/α) exactly. A power of 4
+    keeps √α a power of 2, so the scaled data carry no rounding.
+    """
+    q, c = float(np.linalg.norm(s.Qbar(), 2)), float(np.linalg.norm(s.C(g), 2))
+    if q == 0 or c == 0 or 1 / _BALANCED <= q / c <= _BALANCED:
+        return 0
+    return int(round(math.log2(q / c) / 4))
+
+
+def _unscaled(req: _Request, k: int) -> HinfDesign:
+    """Design on the normalised data (α = 4ᵏ, see :func:`_normalisation`), verified in the original units."""
+    s, a, r = req.s, 4.0**k, 2.0**k
+    scaled = _Structure(
+        n=s.n, Kp=s.Kp, Kv=s.Kv, Q=s.Q / a, R=s.R / a, D=s.D * r, Ea=s.Ea / r, Eb=s.Eb / r,
+        xi=s.xi, mu=s.mu, zeta=s.zeta, A0=s.A0, B0=s.B0,
+    )  # fmt: skip
+    note = f"solved normalised by α = 4^{k}: Q, R ÷ α, E_a, E_b, γ ÷ √α, D × √α, P = α P'"
+    try:
+        d = _DESIGNERS[req.objective](_Request(scaled, req.gamma / r, req.objective, req.solver, req.theta,
+                                               req.rtol, req.surface, req.t0))
+    except (InfeasibleDesign, SolverError) as exc:
+        raise type(exc)(f"{exc} [{note}]") from exc
+    P = d.P * a
+    ok, residual, reason = _check(s, P, req.gamma, req.rtol)
+    if not ok:
+        raise SolverError(f"the design of the normalised problem [{note}] fails (17) in the original units: {reason}")
+    status = d.status.split("; residual ")[0]
+    return _result(req, P, residual, f"{status}; {note}", d.solver, d.max_margin / a)
 
 
 @dataclass(frozen=True, eq=False)
@@ -1100,7 +1190,7 @@ def _request(s, gamma, objective, solver, margin_fraction, rtol, surface, t0) ->
 def _result(req: _Request, P, residual, status, solver_name, t_max) -> HinfDesign:
     """The verified design as an :class:`HinfDesign` (margin recomputed in numpy)."""
     s, gamma = req.s, req.gamma
-    note = "" if residual <= 0 else f"; residual {residual:+.3g} accepted (≤ rtol·‖Q‖₂)"
+    note = "" if residual <= 0 else f"; residual {residual:+.3g} accepted (≤ rtol·‖Q̄‖₂)"
     return HinfDesign(
         P=P,
         rho=attenuation_level(gamma, s.xi, s.Eb),
@@ -1163,7 +1253,8 @@ def _design_boundary(req: _Request) -> HinfDesign:
     else:
         P, why = _boundary_split(s, req.g, split)
     if P is None:
-        raise InfeasibleDesign(_infeasible_message(s, gamma, why))
+        raise _feasible_but(s, gamma, req.rtol, f"its boundary solution failed: {why}") or InfeasibleDesign(
+            _infeasible_message(s, gamma, why))
     ok, residual, reason = _check(s, P, gamma, req.rtol)
     if not ok:
         raise SolverError(f"the Riccati solution of (17) failed the numpy verification: {reason}")
@@ -1215,7 +1306,9 @@ def _design_margin(req: _Request) -> HinfDesign:
         if rest[1]:
             break
     if infeasible_claims:
-        raise InfeasibleDesign(_infeasible_message(req.s, req.gamma, "; ".join(infeasible_claims)))
+        claims = "; ".join(infeasible_claims)
+        raise _feasible_but(req.s, req.gamma, req.rtol, f"the margin design failed: {claims}") or InfeasibleDesign(
+            _infeasible_message(req.s, req.gamma, claims))
     raise SolverError("no solver produced a verified P for (17): " + "; ".join(failures))
 
 

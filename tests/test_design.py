@@ -14,7 +14,7 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 from hybridctl import design as hd
-from hybridctl.errors import HybridCtlError, InfeasibleDesign, ParameterError, ShapeError
+from hybridctl.errors import HybridCtlError, InfeasibleDesign, ParameterError, ShapeError, SolverError
 
 # The paper's Sect. 4.1, Step 1–2 (the second "E_a" is E_b).
 PAPER = dict(n=2, Kp=100, Kv=50, Q=20, R=10, D=[0, 0, 5, 5], Ea=[0, 0, 10, 10], Eb=[1, 1], xi=1, mu=1, zeta=1)
@@ -595,3 +595,89 @@ def test_split_finds_the_coupled_groups():
     assert "7 decoupled blocks, 3 distinct" in d.status and d.residual < 0
     coupled = hd.design_hinf(**dict(generic(8), gamma=0.4), objective="boundary")  # dense Q: one block
     assert "decoupled" not in coupled.status
+
+
+# -- scale: feasibility does not depend on the units of Q, R ------------------------------------------
+
+
+def _hand_residual(P, kw):
+    """λ_max of (17) typed by hand for a parameter dict of the form of SMALL / designed_structure(2)."""
+    n = kw["n"]
+    Kp, Kv = (np.asarray(kw[k], dtype=float) for k in ("Kp", "Kv"))
+    A0, B0 = a0b0(Kp if Kp.ndim == 2 else Kp * np.eye(n), Kv if Kv.ndim == 2 else Kv * np.eye(n))
+    D, Ea, Eb = (np.asarray(kw[k], dtype=float) for k in ("D", "Ea", "Eb"))
+    D, Ea, Eb = D.reshape(2 * n, -1), Ea.reshape(-1, 2 * n), Eb.reshape(-1, n)
+    L = hand_lhs(P, A0, B0, kw["Q"] * np.eye(2 * n), kw["R"] * np.eye(n), D, Ea, Eb, kw["gamma"], 1, 1, 1)
+    return np.linalg.eigvalsh(0.5 * (L + L.T)).max(), np.linalg.norm(kw["Q"] * np.eye(2 * n) + Ea.T @ Ea, 2)
+
+
+SCALE_CASES = {"small": dict(SMALL, Q=20.0, R=10.0, gamma=0.4), "designed": designed_structure(2, [100, 100], [50, 50])}
+
+
+@pytest.mark.parametrize("c", [1e-12, 1e-9, 1e-6, 1e-3, 1e3, 1e6])
+@pytest.mark.parametrize("case", sorted(SCALE_CASES))
+def test_design_is_scale_invariant(case, c):
+    """(17) in other units — Q, R → cQ, cR; E_a, E_b, γ → √c·; D → D/√c — has the certificate c·P₂₀
+    (𝓛 → c𝓛). A design is found and verified by hand for every objective; 'margin' returns c·P₂₀."""
+    base = SCALE_CASES[case]
+    P20 = hd.design_hinf(**base).P
+    r = np.sqrt(c)
+    kw = dict(base, Q=c * base["Q"], R=c * base["R"], D=np.asarray(base["D"], float) / r,
+              Ea=np.asarray(base["Ea"], float) * r, Eb=np.asarray(base["Eb"], float) * r, gamma=base["gamma"] * r)
+    cert, qbar = _hand_residual(c * P20, kw)
+    assert cert < 0  # the independent certificate: (17) is feasible in these units
+    for objective in hd.OBJECTIVES:
+        d = hd.design_hinf(**kw, objective=objective)
+        res, _ = _hand_residual(d.P, kw)
+        assert res <= 1e-7 * qbar and res == pytest.approx(d.residual, abs=1e-9 * qbar)
+        assert np.linalg.eigvalsh(d.P).min() > 0
+        if objective == "margin":
+            np.testing.assert_allclose(d.P / c, P20, rtol=0, atol=1e-5 * np.abs(P20).max())
+
+
+@pytest.mark.parametrize("q", [1e-12, 1e-9, 1e-6, 1e-3, 1.0])
+@pytest.mark.parametrize("case", sorted(SCALE_CASES))
+def test_small_Q_is_never_infeasible(case, q):
+    """P₂₀ (designed at Q = 20) satisfies (17) for every smaller Q, so no objective may raise InfeasibleDesign.
+
+    'boundary' and 'surface' return a verified P; 'margin' (the X = P⁻¹ centre, which moves off to
+    X → ∞ as Q̄ = Q + E_aᵀE_a becomes singular) returns one or raises SolverError saying (17) is feasible.
+    """
+    base = SCALE_CASES[case]
+    P20 = hd.design_hinf(**base).P
+    kw = dict(base, Q=q)
+    cert, qbar = _hand_residual(P20, kw)
+    assert cert < 0
+    for objective in hd.OBJECTIVES:
+        try:
+            d = hd.design_hinf(**kw, objective=objective)
+        except SolverError as exc:
+            assert objective == "margin" and case == "small", (objective, case, str(exc))
+            continue
+        res, _ = _hand_residual(d.P, kw)
+        assert res <= 1e-7 * qbar and np.linalg.eigvalsh(d.P).min() > 0
+
+
+def test_feasible_but_failed_says_so():
+    """Q = 1e-12 with E_a = [0, 0, 2, 2]: 'margin' cannot centre in X, and its error quotes a verified P."""
+    with pytest.raises(SolverError, match=r"\(17\) is feasible \(P with 𝓛\(P\) = −"):
+        hd.design_hinf(**dict(SMALL, Q=1e-12), gamma=PAPER_GAMMA)
+
+
+@pytest.mark.parametrize("R", [0.01, 0.1, 1.0, 100.0, 1e4, 1e6])
+def test_R_over_decades(R):
+    """The designed structure, R from 0.01 to 1e6: P₁₀ (designed at R = 10) certifies (17), and 'margin'
+    and 'boundary' find a verified P ('surface' too wherever its C ⪰ 0 requirement holds)."""
+    base = SCALE_CASES["designed"]
+    P10 = hd.design_hinf(**base).P
+    kw = dict(base, R=R)
+    cert, qbar = _hand_residual(P10, kw)
+    assert cert < 0
+    for objective in hd.OBJECTIVES:
+        try:
+            d = hd.design_hinf(**kw, objective=objective)
+        except ParameterError as exc:
+            assert objective == "surface" and "C = B0" in str(exc) and 0.4**-2 - 2 / R < 0
+            continue
+        res, _ = _hand_residual(d.P, kw)
+        assert res <= 1e-7 * qbar and np.linalg.eigvalsh(d.P).min() > 0

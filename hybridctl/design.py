@@ -89,6 +89,20 @@ Selection rule (``objective=``)
     the surface is whatever P happens to give (for the designed two-link structure: rate 2.02 for
     ``"margin"``, 1.28 for ``"boundary"``, against the CTC's slow pole 2.09).
 
+Units and scale
+---------------
+(17) is homogeneous: dividing Q, R by α and E_a, E_b, γ by √α and multiplying D by √α gives
+Q̄ → Q̄/α, C → αC and 𝓛(αP') = α𝓛'(P'). When ‖Q̄‖₂/‖C‖₂ lies outside [10⁻⁶, 10⁶] the design is
+solved on data normalised by α = 4ᵏ (exact in binary) so that the two are balanced, and P = αP' is
+verified in the original units; inside that range (every configuration of the package) nothing is
+rescaled. The accepted rounding residual is rtol·‖Q̄‖₂, the size of the constant term of (17).
+A numerical failure is never reported as infeasibility: before :class:`~hybridctl.errors.InfeasibleDesign`
+is raised, the stabilising solutions of 𝓛(P) = −τI (τ = ‖Q̄‖₂·10⁻¹ … 10⁻⁸) are tried as
+certificates in numpy; if one satisfies (17), a :class:`~hybridctl.errors.SolverError` saying so is
+raised instead. (With Q → 0 alone, Q̄ = Q + μ⁻²E_aᵀE_a can become singular; the ``"margin"`` centre,
+defined in X = P⁻¹, then runs off to X → ∞, while ``"boundary"`` (P = V2 V1⁻¹ from the Hamiltonian)
+and ``"surface"`` (P coordinates) still return verified designs.)
+
 Decoupled joints
 ----------------
 With diagonal gains, Q, R, E_a = α[Kp, Kv], E_b = αI and D = [0; I] (the designed configuration),

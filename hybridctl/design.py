@@ -141,6 +141,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._validate import as_matrix, as_spd, positive
+from .controllers.ctc import check_gains, error_matrices
 from .errors import InfeasibleDesign, ParameterError, ShapeError, SolverError
 
 __all__ = [
@@ -231,17 +232,8 @@ def _as_n(n) -> int:
 
 def _error_matrices(n: int, Kp, Kv) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Kp, Kv as (n, n) and A0 = [[0, I], [−Kp, −Kv]] (Hurwitz, else ParameterError), B0 = [[0], [I]]."""
-    Kp = as_matrix(Kp, n, "Kp")
-    Kv = as_matrix(Kv, n, "Kv")
-    A0 = np.block([[np.zeros((n, n)), np.eye(n)], [-Kp, -Kv]])
-    B0 = np.vstack([np.zeros((n, n)), np.eye(n)])
-    eig = np.linalg.eigvals(A0)
-    if eig.real.max() >= -1e-12 * max(1.0, np.linalg.norm(A0, 1)):
-        raise ParameterError(
-            "A0 = [[0, I], [-Kp, -Kv]] must be Hurwitz (all roots of det(s²I + Kv s + Kp) in the open "
-            f"left half-plane); its eigenvalues are {np.round(np.sort_complex(eig), 6).tolist()} "
-            f"(largest real part {eig.real.max():.6g}) for Kp={Kp.tolist()}, Kv={Kv.tolist()}"
-        )
+    Kp, Kv = check_gains(Kp, Kv, n)
+    A0, B0 = error_matrices(Kp, Kv)
     return Kp, Kv, A0, B0
 
 

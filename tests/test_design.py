@@ -10,7 +10,7 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hybridctl import design as hd
@@ -300,15 +300,28 @@ def test_infeasible_never_returns_P(gamma_factor):
     mu=st.floats(0.3, 3.0),
     objective=st.sampled_from(hd.OBJECTIVES),
 )
+@example(scale=1.0, gamma=3.0, mu=1.0, objective="surface")  # 'surface' refuses: C has eigenvalue −0.089
 def test_design_returns_verified_P_or_raises(scale, gamma, mu, objective):
-    """For random uncertainty size, γ and μ: a returned P satisfies (17) by hand; otherwise it raises."""
+    """For random uncertainty size, γ and μ: a returned P satisfies (17) by hand; otherwise it raises.
+
+    It raises InfeasibleDesign only where no γ that small is feasible, and 'surface' raises ParameterError
+    only where its own premise C ⪰ 0 fails (C recomputed here by hand).
+    """
     params = dict(SMALL, D=scale * np.asarray(SMALL["D"], dtype=float), mu=mu)
+    arr = paper_arrays(params)
     try:
         d = hd.design_hinf(**params, gamma=gamma, objective=objective)
     except InfeasibleDesign:
         assert hd.min_feasible_gamma(**params, method="riccati") >= gamma * (1 - 1e-6)
         return
-    arr = paper_arrays(params)
+    except ParameterError:
+        assert objective == "surface"
+        Rinv = np.linalg.inv(arr["R"])
+        n = arr["R"].shape[0]
+        inner = gamma**-2 * np.eye(n) - 2 * Rinv + Rinv @ arr["Eb"].T @ arr["Eb"] @ Rinv  # ζ = 1
+        C = arr["B0"] @ inner @ arr["B0"].T + (1 + mu**2 + 1) * arr["D"] @ arr["D"].T  # ξ = ζ = 1
+        assert np.linalg.eigvalsh(C).min() < 0
+        return
     hand = hand_lhs(d.P, **arr, gamma=gamma, xi=1, mu=mu, zeta=1)
     assert np.linalg.eigvalsh(hand).max() <= 1e-7 * 20
     assert np.linalg.eigvalsh(d.P).min() > 0

@@ -30,14 +30,19 @@ def error_matrices(Kp: np.ndarray, Kv: np.ndarray) -> tuple[np.ndarray, np.ndarr
 
 
 def check_gains(Kp, Kv, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """Validate gains (scalar, vector or (n, n)) and require A0 Hurwitz; return (Kp, Kv) matrices."""
+    """Validate gains (scalar, vector or (n, n)) and require A0 Hurwitz; return (Kp, Kv) matrices.
+
+    Hurwitz means every eigenvalue of A0 has real part below −1e-12·max(1, ‖A0‖₁): a root on the
+    imaginary axis up to rounding is not stable (the one tolerance of the package for this check).
+    """
     Kp, Kv = as_matrix(Kp, n, "Kp"), as_matrix(Kv, n, "Kv")
     A0, _ = error_matrices(Kp, Kv)
     eig = np.linalg.eigvals(A0)
-    if np.max(eig.real) >= 0:
+    if eig.real.max() >= -1e-12 * max(1.0, np.linalg.norm(A0, 1)):
         raise ParameterError(
-            "Kp, Kv must make A0 = [[0, I], [-Kp, -Kv]] Hurwitz (roots of s² + Kv s + Kp in the open left "
-            f"half-plane); its eigenvalue with largest real part is {eig[np.argmax(eig.real)]:.4g}"
+            "Kp, Kv must make A0 = [[0, I], [-Kp, -Kv]] Hurwitz (all roots of det(s²I + Kv s + Kp) in the open "
+            f"left half-plane); its eigenvalues are {np.round(np.sort_complex(eig), 6).tolist()} "
+            f"(largest real part {eig.real.max():.6g}) for Kp={Kp.tolist()}, Kv={Kv.tolist()}"
         )
     return Kp, Kv
 

@@ -4,7 +4,8 @@
 --seed 7 --out results/sweep`` samples ``samples`` plants from the scenario (seeded: sample i of seed s
 is the same plant on any backend), runs every controller on each, and writes into ``--out``:
 
-``campaign.json``  the configuration and ``status`` ("incomplete" until the last record is written)
+``campaign.json``  the configuration and ``status`` ("incomplete" until every run is recorded once;
+                   then "complete", with the counts of runs, errors and divergences)
 ``samples.jsonl``  one line per (sample, controller): the sampled parameters and the outcome, enough to
                    re-run that case alone (:func:`rerun`)
 ``summary.json``   per controller: median, p95 and worst L2 per joint, max |e|, RMS torque, chattering,
@@ -14,13 +15,23 @@ is the same plant on any backend), runs every controller on each, and writes int
 Backends: ``local`` (a process pool over the local cores, the default) and ``ray`` (Ray tasks, on an
 existing cluster with ``address`` or a local Ray instance). Records hold metrics only, never full
 trajectories, and go to disk as they arrive, so memory stays flat in the number of samples.
+
+Durability: every setting is checked before anything runs; one process at a time writes a folder
+(``<out>/.lock``); each record is one whole line, fsynced, and appears once (``--resume`` repairs a
+cut last line, drops repeats and runs the failed runs again); Ctrl-C stops the workers within seconds,
+keeps every finished record and prints the command that resumes; every other file is written
+atomically, as strict JSON (no NaN/Infinity). Divergence is a result (the ``diverged`` column), an
+error is a failure (the ``errors`` column, and a non-zero exit code of ``hybridctl sweep``).
 """
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import os
+import shlex
+import signal
 import socket
 import sys
 import time
@@ -28,7 +39,14 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import HybridCtlError, OptionalDependencyError, ParameterError
+from ._io import NO_SPACE, atomic_open, atomic_write, dumps, os_error, write_json
+from ._settings import check_horizon, seed_value, workers_value
+from .errors import HybridCtlError, OptionalDependencyError, OutputFileError, ParameterError
+
+try:
+    import fcntl
+except ImportError:  # pragma: no cover - Windows: no folder lock
+    fcntl = None
 
 FORMAT = "hybridctl-campaign-1"
 
@@ -87,6 +105,9 @@ def run_one(task: dict) -> dict:
         })
     except HybridCtlError as exc:
         rec.update({"status": "error", "error": f"{type(exc).__name__}: {exc}", "diverged": False})
+    except Exception as exc:  # noqa: BLE001 - one odd sample must not end a night-long campaign; it is recorded
+        rec.update({"status": "error", "error": f"internal {type(exc).__name__}: {exc} (please report)",
+                    "diverged": False})
     rec["wall_time"] = time.perf_counter() - t0
     return rec
 
@@ -112,6 +133,26 @@ def rerun(record: dict, *, duration: float, dt: float = 1e-3):
 
 
 # -- backends ---------------------------------------------------------------------------------------------
+def _worker_init() -> None:
+    """In each local worker: ignore SIGINT (Ctrl-C reaches the whole process group; the parent stops the pool)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
+
+
+def _stop_pool(pool, processes) -> None:
+    """Stop a pool without waiting for its running tasks: cancel the queued ones, end the workers, reap them."""
+    pool.shutdown(wait=False, cancel_futures=True)
+    for proc in processes:
+        if proc.is_alive():
+            proc.terminate()
+    deadline = time.monotonic() + 3.0
+    for proc in processes:
+        proc.join(timeout=max(0.0, deadline - time.monotonic()))
+        if proc.is_alive():
+            proc.kill()
+            proc.join(timeout=1.0)
+
+
 def _local(tasks, workers: int):
     if workers <= 1:
         for t in tasks:
@@ -119,11 +160,31 @@ def _local(tasks, workers: int):
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures.process import BrokenProcessPool
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn")) as pool:
+    # SIGINT is blocked while the workers start (a blocked signal stays blocked across exec, so a Ctrl-C
+    # then cannot kill a starting worker); each worker then ignores it, and the parent gets it afterwards.
+    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    try:
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
         futures = [pool.submit(run_one, t) for t in tasks]
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
+    processes = list(getattr(pool, "_processes", {}).values())
+    finished = False
+    try:
         for f in as_completed(futures):
-            yield f.result()
+            try:
+                yield f.result()
+            except BrokenProcessPool as exc:
+                raise CampaignError("a worker process died (killed by the system, out of memory?); the finished "
+                                    "runs are kept: continue with --resume") from exc
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:
+            _stop_pool(pool, processes)
 
 
 def _check_reachable(address: str, timeout: float = 5.0) -> None:
@@ -150,12 +211,20 @@ def _ray(tasks, address: str | None, workers: int):
         raise OptionalDependencyError('the Ray backend needs Ray: pip install "hybridctl[cluster]"') from None
     started = False
     if not ray.is_initialized():
-        if address:
-            _check_reachable(address)
-            ray.init(address=address, log_to_driver=False)
-        else:
-            ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-            started = True
+        try:
+            if address:
+                _check_reachable(address)
+                ray.init(address=address, log_to_driver=False)
+            else:
+                ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
+                started = True
+        except HybridCtlError:
+            raise
+        except Exception as exc:  # a port that answers but is not Ray, a version mismatch, ...
+            where = f"the Ray cluster at {address!r}" if address else "a local Ray instance"
+            raise CampaignError(f"could not start or join {where}: {type(exc).__name__}: "
+                                f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''}") from None
+    pending = []
     try:
         remote = ray.remote(num_cpus=1)(run_one)
         pending = [remote.remote(t) for t in tasks]
@@ -164,8 +233,204 @@ def _ray(tasks, address: str | None, workers: int):
             for ref in done:
                 yield ray.get(ref)
     finally:
+        for ref in pending:  # Ctrl-C or an error: do not leave tasks running on the cluster
+            try:
+                ray.cancel(ref, force=True)
+            except Exception:  # noqa: BLE001 - best effort while stopping
+                pass
         if started:
             ray.shutdown()
+
+
+# -- the output folder: one writer, records exactly once ---------------------------------------------------
+LOCK_NAME = ".lock"
+OUTPUTS = ("samples.jsonl", "campaign.json", "summary.json", "table.md", "boxplots.png")
+
+
+class _FolderLock:
+    """An exclusive lock on a campaign folder (``flock`` on ``<out>/.lock``, released when the process ends)."""
+
+    def __init__(self, out: Path):
+        self.out, self.path, self.fd = out, out / LOCK_NAME, None
+
+    def __enter__(self):
+        try:
+            self.out.mkdir(parents=True, exist_ok=True)
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
+        except OSError as exc:
+            raise CampaignError(str(os_error(exc, self.path, "create", "the campaign lock"))) from exc
+        if fcntl is not None:
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                holder = os.read(fd, 200).decode(errors="replace").strip() or "a process that just started"
+                os.close(fd)
+                raise CampaignError(
+                    f"{str(self.out)!r} is in use by another hybridctl sweep ({holder}): two writers would record "
+                    f"runs twice. Wait for it to end, or stop it (kill -INT <PID>). If that process no longer runs "
+                    f"(a stale lock, e.g. on a network file system), delete {str(self.path)!r} and try again"
+                ) from None
+        os.ftruncate(fd, 0)
+        os.write(fd, f"PID {os.getpid()} on {socket.gethostname()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}"
+                     .encode())
+        self.fd = fd
+        return self
+
+    def __exit__(self, *exc):
+        if self.fd is not None:
+            try:
+                os.ftruncate(self.fd, 0)
+            except OSError:
+                pass
+            os.close(self.fd)  # releases the flock; the file stays (unlinking it would race a new writer)
+            self.fd = None
+        return False
+
+
+def _meta(out: Path):
+    """campaign.json of ``out`` (None if absent); CampaignError if it is not a campaign file."""
+    path = out / "campaign.json"
+    if not path.is_file():
+        return None
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, ValueError) as exc:
+        raise CampaignError(f"{str(path)!r} cannot be read as a campaign ({type(exc).__name__}: {exc}); "
+                            "pass --force to start the campaign over") from None
+    if not isinstance(old, dict) or not isinstance(old.get("config"), dict):
+        raise CampaignError(f"{str(path)!r} is not a hybridctl campaign file; pass --force to start over")
+    return old
+
+
+def _occupied(out: Path) -> bool:
+    return out.is_dir() and any(f.name != LOCK_NAME for f in out.iterdir())
+
+
+def _inspect(out: Path, cfg: dict, resume: bool, force: bool) -> str:
+    """What to do with ``out``: "new", "resume" or "force"; CampaignError when it cannot be used."""
+    if out.exists() and not out.is_dir():
+        raise CampaignError(f"--out {str(out)!r} exists and is not a folder")
+    if not _occupied(out):
+        if resume:
+            raise CampaignError(f"--resume: {str(out)!r} holds no campaign to resume; run without --resume")
+        return "new"
+    if force:
+        return "force"
+    old = _meta(out)
+    if resume:
+        if old is None or old.get("config") != cfg:
+            raise CampaignError(f"--resume: {str(out)!r} holds a different campaign (or none); its config is "
+                                f"{old and old.get('config')}, this one is {cfg}")
+        return "resume"
+    status = old.get("status") if old else "not a campaign"
+    hint = " (an incomplete campaign: --resume continues it)" if status == "incomplete" else ""
+    raise CampaignError(f"output folder {str(out)!r} exists and is not empty (status: {status}){hint}; "
+                        "pass --force to overwrite")
+
+
+def _check_writable(out: Path) -> None:
+    """--out can be created and written (checked before anything runs)."""
+    probe = out
+    while not probe.exists():
+        probe = probe.parent
+    if not probe.is_dir():
+        raise CampaignError(f"--out {str(out)!r} cannot be created: {str(probe)!r} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise CampaignError(f"--out {str(out)!r} is not writable (no write permission on {str(probe)!r})")
+
+
+def _valid_record(rec, cfg: dict) -> bool:
+    return (isinstance(rec, dict) and isinstance(rec.get("sample"), int) and not isinstance(rec["sample"], bool)
+            and 0 <= rec["sample"] < cfg["samples"] and rec.get("controller") in cfg["controllers"]
+            and isinstance(rec.get("status"), str))
+
+
+def _repair(jsonl: Path, cfg: dict, log, *, retry_errors: bool = True) -> set:
+    """Make samples.jsonl hold each (sample, controller) once, as whole lines; returns the keys it holds.
+
+    Drops a cut or garbage last line (a crash or a full disk), any other line that is not a record of
+    this campaign, repeated records (the first is kept), and, with ``retry_errors``, runs that ended in
+    an error (they are run again). The file is rewritten atomically only when something was dropped.
+    """
+    try:
+        raw = jsonl.read_bytes() if jsonl.is_file() else b""
+    except OSError as exc:
+        raise CampaignError(str(os_error(exc, jsonl, "read", "the records"))) from exc
+    lines = raw.split(b"\n")
+    tail = lines.pop()  # b"" when the file ends with a newline
+    keep, seen = [], set()
+    dropped = {"cut last line": int(bool(tail.strip())), "not a record": 0, "repeated": 0, "error (retried)": 0}
+    for line in lines:
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except ValueError:
+            rec = None
+        if not _valid_record(rec, cfg):
+            dropped["not a record"] += 1
+            continue
+        key = (rec["sample"], rec["controller"])
+        if key in seen:
+            dropped["repeated"] += 1
+        elif retry_errors and rec["status"] == "error":
+            dropped["error (retried)"] += 1
+        else:
+            seen.add(key)
+            keep.append(line + b"\n")
+    if any(dropped.values()):
+        atomic_write(jsonl, b"".join(keep), what="the repaired records")
+        log("repaired samples.jsonl: dropped " + ", ".join(f"{n} {what}" for what, n in dropped.items() if n))
+    return seen
+
+
+class _Records:
+    """Append-only samples.jsonl: one whole line per record, flushed to disk before the next."""
+
+    def __init__(self, path: Path):
+        self.path = path
+        try:
+            self.fd = os.open(path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o666)
+        except OSError as exc:
+            raise _write_failed(exc, path) from exc
+        self.count = 0
+
+    def append(self, rec: dict) -> None:
+        data = (dumps(rec) + "\n").encode("utf-8")
+        start = os.lseek(self.fd, 0, os.SEEK_END)
+        try:
+            view = memoryview(data)
+            while view:
+                view = view[os.write(self.fd, view):]
+            os.fsync(self.fd)
+        except OSError as exc:
+            try:
+                os.ftruncate(self.fd, start)  # never leave half a line
+            except OSError:
+                pass
+            raise _write_failed(exc, self.path) from exc
+        self.count += 1
+
+    def close(self) -> None:
+        os.close(self.fd)
+
+
+def _write_failed(exc: OSError, path: Path) -> CampaignError:
+    msg = str(os_error(exc, path, "append to", "the records"))
+    if exc.errno in NO_SPACE:
+        advice = "free space, then run the same command with --resume (finished runs are kept)"
+    else:
+        advice = "fix the folder's permissions or the disk, then run the same command with --resume"
+    return CampaignError(f"{msg}; the campaign is marked incomplete: {advice}")
+
+
+def resume_command(cfg: dict, out) -> str:
+    """The ``hybridctl sweep ... --resume`` command that continues the campaign ``cfg`` in ``out``."""
+    return " ".join(["hybridctl sweep", f"--robot {shlex.quote(cfg['robot'])}",
+                     f"--scenario {shlex.quote(cfg['scenario'])}",
+                     f"--controllers {shlex.quote(','.join(cfg['controllers']))}", f"--samples {cfg['samples']}",
+                     f"--duration {cfg['duration']!r}", f"--seed {cfg['seed']}", f"--dt {cfg['dt']!r}",
+                     f"--out {shlex.quote(str(out))}", "--resume"])
 
 
 # -- campaign ---------------------------------------------------------------------------------------------
@@ -174,16 +439,26 @@ def _config(robot, scenario, controllers, samples, duration, seed, dt) -> dict:
             "samples": int(samples), "duration": float(duration), "seed": int(seed), "dt": float(dt)}
 
 
-def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, duration: float = 5.0,
-          seed: int = 0, scenario: str = "default", backend: str = "local", workers: int | None = None,
-          address: str | None = None, dt: float = 1e-3, force: bool = False, resume: bool = False,
-          progress: bool | None = None, log=print) -> dict:
-    """Run a campaign (module docstring); returns the summary dict."""
+@functools.lru_cache(maxsize=64)
+def _preflight(robot: str, controller: str, dt: float) -> None:
+    """Build ``controller`` once for the preset's nominal arm: it must fit the robot (cached on success)."""
+    import warnings
+
+    from .presets import presets
+
+    exp = presets[robot].experiment(T=dt, dt=dt)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        exp.controller(controller)
+
+
+def _validate(robot, scenario, controllers, samples, duration, seed, backend, workers, address, dt):
+    """Every setting of a campaign, checked before anything is written; returns (scenario, controllers, workers)."""
     from . import scenarios as sc
     from .controllers import NAMES
     from .presets import presets
 
-    presets[robot]  # unknown preset: lists the valid ones
+    preset = presets[robot]  # unknown preset: lists the valid ones
     scen = sc.get(scenario, robot)
     if scen.preset != robot:
         raise ParameterError(f"scenario {scen.name!r} is for preset {scen.preset!r}, not {robot!r}")
@@ -193,69 +468,127 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
         raise ParameterError(f"unknown controllers {bad}; valid controllers are {list(NAMES)}")
     if not controllers:
         raise ParameterError("give at least one controller")
+    if len(set(controllers)) != len(controllers):
+        raise ParameterError(f"controllers {list(controllers)} name one controller twice")
     if isinstance(samples, bool) or not isinstance(samples, (int, np.integer)) or samples < 1:
         raise ParameterError(f"samples must be an integer >= 1, got {samples!r}")
-    if not (duration > 0):
-        raise ParameterError(f"duration must be > 0, got {duration!r}")
+    seed_value(seed)
     if backend not in ("local", "ray"):
         raise ParameterError(f"backend must be 'local' or 'ray', got {backend!r}")
-    workers = workers or min(2, os.cpu_count() or 1)
+    if address and backend != "ray":
+        raise ParameterError(f"--address {address!r} is for the Ray backend: add --backend ray")
+    workers = workers_value(workers) or min(2, os.cpu_count() or 1)
+    nv = preset.nominal().nv
+    check_horizon(duration, dt, nv, runs=workers if backend == "local" else 1)
+    for c in controllers:
+        try:
+            _preflight(robot, c, float(dt))
+        except HybridCtlError as exc:
+            raise ParameterError(f"controller {c!r} cannot drive {robot!r}: {exc}") from None
+    return scen, controllers, workers
+
+
+def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, duration: float = 5.0,
+          seed: int = 0, scenario: str = "default", backend: str = "local", workers: int | None = None,
+          address: str | None = None, dt: float = 1e-3, force: bool = False, resume: bool = False,
+          progress: bool | None = None, log=print) -> dict:
+    """Run a campaign (module docstring); returns the summary dict.
+
+    Every setting is checked before anything is written (ParameterError, CampaignError). One process
+    at a time writes a folder (a lock; a second one gets CampaignError naming the first's PID). Each
+    (sample, controller) record is in samples.jsonl once: ``resume`` repairs a cut last line, drops
+    repeats and runs again the runs that ended in an error. Ctrl-C stops the workers, keeps every
+    finished record, marks the campaign interrupted and raises KeyboardInterrupt whose message is
+    the command that resumes it.
+    """
+    scen, controllers, workers = _validate(robot, scenario, controllers, samples, duration, seed, backend,
+                                           workers, address, dt)
+    cfg = _config(robot, scen.name, controllers, samples, duration, seed, dt)
+    out = Path(out)
+    _inspect(out, cfg, resume, force)  # refuse before anything is written ...
+    _check_writable(out)
     if backend == "ray":
         try:
             import ray  # noqa: F401
         except ImportError:
             raise OptionalDependencyError('the Ray backend needs Ray: pip install "hybridctl[cluster]"') from None
         if address:
-            _check_reachable(address)  # before anything is written
-    cfg = _config(robot, scen.name, controllers, samples, duration, seed, dt)
-    out = Path(out)
-    jsonl, meta = out / "samples.jsonl", out / "campaign.json"
-    done: set = set()
-    if out.exists() and any(out.iterdir()):
-        old = json.loads(meta.read_text()) if meta.is_file() else None
-        if resume:
-            if old is None or old.get("config") != cfg:
-                raise CampaignError(f"--resume: {out} holds a different campaign (or none); its config is "
-                                    f"{old and old.get('config')}")
-            done = {(r["sample"], r["controller"]) for r in _read(jsonl)}
-            log(f"resuming: {len(done)} of {samples * len(controllers)} runs already done")
-        elif force:
-            for f in ("samples.jsonl", "campaign.json", "summary.json", "table.md", "boxplots.png"):
+            _check_reachable(address)
+    with _FolderLock(out):
+        mode = _inspect(out, cfg, resume, force)  # ... and again under the lock: another process may have written
+        for f in out.glob(".*.tmp"):  # temporary files of an atomic write cut by a crash
+            f.unlink(missing_ok=True)
+        if mode == "force":
+            for f in OUTPUTS:
                 (out / f).unlink(missing_ok=True)
-        else:
-            status = old.get("status") if old else "not a campaign"
-            hint = " (an incomplete campaign: --resume continues it)" if status == "incomplete" else ""
-            raise CampaignError(f"output folder {str(out)!r} exists and is not empty (status: {status}){hint}; "
-                                "pass --force to overwrite")
-    out.mkdir(parents=True, exist_ok=True)
-    _write_json(meta, {"config": cfg, "status": "incomplete", "started": time.time()})
-    tasks = [{"scenario": scen.name, "controller": c, "sample": scen.sample(i, seed), "duration": duration, "dt": dt}
-             for i in range(samples) for c in controllers if (i, c) not in done]
+        done = _repair(out / "samples.jsonl", cfg, log) if mode == "resume" else set()
+        if mode == "resume":
+            log(f"resuming: {len(done)} of {samples * len(controllers)} runs already done")
+        tasks = [{"scenario": scen.name, "controller": c, "sample": scen.sample(i, seed), "duration": duration,
+                  "dt": dt} for i in range(samples) for c in controllers if (i, c) not in done]
+        return _execute(out, cfg, tasks, backend, workers, address, progress, log)
+
+
+def _status(out: Path, cfg: dict, status: str, **extra) -> None:
+    write_json(out / "campaign.json", {"config": cfg, "status": status, **extra}, what="the campaign status")
+
+
+def _execute(out: Path, cfg: dict, tasks: list, backend, workers, address, progress, log) -> dict:
+    """Run ``tasks``, append each record as it arrives, then write the summary, table and box plots."""
+    jsonl = out / "samples.jsonl"
+    total = cfg["samples"] * len(cfg["controllers"])
+    _status(out, cfg, "incomplete", pid=os.getpid(), host=socket.gethostname(), started=time.time(),
+            backend=backend, workers=workers)
     bar = _bar(len(tasks), progress)
     t0 = time.perf_counter()
+    records = _Records(jsonl)
     gen = _local(tasks, workers) if backend == "local" else _ray(tasks, address, workers)
     try:
-        with open(jsonl, "a", encoding="utf-8") as fh:
-            for rec in gen:
-                fh.write(json.dumps(rec) + "\n")
-                fh.flush()
-                if bar is not None:
-                    bar.update(1)
-    except OSError as exc:
-        raise CampaignError(f"writing {jsonl} failed ({exc}); the campaign is marked incomplete: free space, "
-                            "then run again with --resume") from exc
+        for rec in gen:
+            records.append(rec)
+            if bar is not None:
+                bar.update(1)
+    except KeyboardInterrupt:
+        gen.close()  # stops the workers now
+        n = total - len(tasks) + records.count
+        _try_status(out, cfg, "incomplete", stopped="interrupted", runs_recorded=n)
+        raise KeyboardInterrupt(f"{n} of {total} runs are recorded in {jsonl}; continue with: "
+                                f"{resume_command(cfg, out)}") from None
+    except CampaignError as exc:
+        gen.close()
+        _try_status(out, cfg, "incomplete", stopped=str(exc), runs_recorded=total - len(tasks) + records.count)
+        raise
     finally:
+        records.close()
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - t0
-    summary = summarize(list(_read(jsonl)), controllers, samples)
-    _write_json(out / "summary.json", summary)
-    (out / "table.md").write_text(table_md(summary, cfg))
-    _boxplots(list(_read(jsonl)), controllers, out / "boxplots.png")
-    _write_json(meta, {"config": cfg, "status": "complete", "wall_time": wall, "backend": backend,
-                       "workers": workers, "samples_per_second": samples / wall if wall > 0 else None})
+    try:
+        return _finish(out, cfg, backend, workers, wall, len(tasks), log)
+    except OutputFileError as exc:
+        raise CampaignError(f"{exc}; every run is recorded in {jsonl}: fix the cause, then --resume writes the "
+                            "summary") from exc
+
+
+def _try_status(out: Path, cfg: dict, status: str, **extra) -> None:
+    try:
+        _status(out, cfg, status, **extra)
+    except OutputFileError:  # the disk is full: the records say where the campaign stands
+        pass
+
+
+def _finish(out: Path, cfg: dict, backend, workers, wall: float, n_new: int, log) -> dict:
+    controllers, samples = cfg["controllers"], cfg["samples"]
+    recs = list(_read(out / "samples.jsonl"))
+    summary = summarize(recs, controllers, samples)
+    write_json(out / "summary.json", summary, what="the campaign summary")
+    atomic_write(out / "table.md", table_md(summary, cfg), what="the campaign table")
+    _boxplots(recs, controllers, out / "boxplots.png")
+    _status(out, cfg, "complete" if summary["complete"] else "incomplete", wall_time=wall, backend=backend,
+            workers=workers, runs=summary["runs"], errors=summary["errors"], diverged=summary["diverged"],
+            samples_per_second=samples / wall if wall > 0 else None)
     log(table_md(summary, cfg))
-    log(f"{len(tasks)} runs in {wall:.1f} s ({backend}, {workers} worker(s)); wrote {out}/")
+    log(f"{n_new} runs in {wall:.1f} s ({backend}, {workers} worker(s)); wrote {out}/")
     return summary
 
 
@@ -267,13 +600,8 @@ def _bar(total, progress):
     return tqdm(total=total, unit="run", file=sys.stderr)
 
 
-def _write_json(path: Path, data) -> None:
-    tmp = path.with_suffix(path.suffix + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2))
-    tmp.replace(path)
-
-
 def _read(path: Path):
+    """The records of samples.jsonl, skipping a cut line (that run is redone on resume)."""
     if not path.is_file():
         return
     with open(path, encoding="utf-8") as fh:
@@ -282,18 +610,23 @@ def _read(path: Path):
             if line:
                 try:
                     yield json.loads(line)
-                except json.JSONDecodeError:  # a line cut by a crash: that run is redone on resume
+                except json.JSONDecodeError:
                     continue
 
 
 def summarize(records, controllers, samples: int) -> dict:
     """Per-controller statistics from the records, independent of their order (sorted first)."""
-    records = sorted(records, key=lambda r: (r["sample"], r["controller"]))
+    unique = {}
+    for r in records:  # one record per (sample, controller): the first one
+        unique.setdefault((r["sample"], r["controller"]), r)
+    records = [unique[k] for k in sorted(unique)]
     out = {}
     for c in controllers:
         rs = [r for r in records if r["controller"] == c]
         ok = [r for r in rs if r.get("status") == "ok"]
-        stats = {"runs": len(rs), "diverged_fraction": sum(r.get("diverged", False) for r in rs) / max(len(rs), 1),
+        stats = {"runs": len(rs), "errors": sum(r.get("status") == "error" for r in rs),
+                 "diverged": sum(bool(r.get("diverged", False)) for r in rs),
+                 "diverged_fraction": sum(r.get("diverged", False) for r in rs) / max(len(rs), 1),
                  "error_fraction": sum(r.get("status") == "error" for r in rs) / max(len(rs), 1),
                  "saturated_fraction": sum(r.get("saturated", False) for r in ok) / max(len(ok), 1)}
         if ok:
@@ -307,7 +640,11 @@ def summarize(records, controllers, samples: int) -> dict:
                 "chattering_median": float(np.median([r["chattering"] for r in ok])),
             })
         out[c] = stats
-    return {"controllers": out, "samples": samples, "complete": all(v["runs"] == samples for v in out.values())}
+    errors = [f"{r['controller']} sample {r['sample']}: {r.get('error')}" for r in records
+              if r.get("status") == "error"]
+    return {"controllers": out, "samples": samples, "complete": all(v["runs"] == samples for v in out.values()),
+            "runs": len(records), "errors": len(errors), "diverged": sum(v["diverged"] for v in out.values()),
+            "first_error": errors[0] if errors else None}
 
 
 def table_md(summary: dict, cfg: dict) -> str:
@@ -318,16 +655,24 @@ def table_md(summary: dict, cfg: dict) -> str:
     lines = [f"# Campaign: {cfg['scenario']} — {cfg['samples']} samples, {cfg['duration']:g} s, seed {cfg['seed']}", "",
              "L2 [rad] per joint; max abs e [rad] over all joints; RMS τ [N·m] and chattering = mean |Δτ|/dt "
              "[N·m/s], medians over the samples.", "",
-             "| controller | L2 median | L2 p95 | L2 worst | max abs e (median / worst) | RMS τ | chattering "
-             "| diverged | saturated |", "|---|---|---|---|---|---|---|---|---|"]
+             "| controller | runs | L2 median | L2 p95 | L2 worst | max abs e (median / worst) | RMS τ | chattering "
+             "| diverged | errors | saturated |", "|---|---|---|---|---|---|---|---|---|---|---|"]
     for c, s in summary["controllers"].items():
+        runs, div, err = s["runs"], s.get("diverged", 0), s.get("errors", 0)
+        counts = f"{div} ({s['diverged_fraction']:.0%}) | {err} ({s['error_fraction']:.0%})"
         if "L2_median" not in s:
-            lines.append(f"| `{c}` | — | — | — | — | — | — | {s['diverged_fraction']:.0%} | — |")
+            lines.append(f"| `{c}` | {runs} | — | — | — | — | — | — | {counts} | — |")
             continue
-        lines.append(f"| `{c}` | {fmt(s['L2_median'])} | {fmt(s['L2_p95'])} | {fmt(s['L2_worst'])} | "
+        lines.append(f"| `{c}` | {runs} | {fmt(s['L2_median'])} | {fmt(s['L2_p95'])} | {fmt(s['L2_worst'])} | "
                      f"{s['max_abs_error_median']:.3g} / {s['max_abs_error_worst']:.3g} | "
                      f"{s['rms_torque_median']:.4g} | "
-                     f"{s['chattering_median']:.4g} | {s['diverged_fraction']:.0%} | {s['saturated_fraction']:.0%} |")
+                     f"{s['chattering_median']:.4g} | {counts} | {s['saturated_fraction']:.0%} |")
+    if not summary.get("complete", True):
+        lines += ["", f"**Incomplete**: {summary.get('runs')} of {cfg['samples'] * len(cfg['controllers'])} runs."]
+    if summary.get("errors"):
+        lines += ["", f"**{summary['errors']} run(s) failed with an error** (not a divergence); the first: "
+                  f"{summary['first_error']}. Each one's message is its `error` in samples.jsonl; "
+                  "`--resume` runs them again."]
     return "\n".join(lines) + "\n"
 
 
@@ -344,8 +689,11 @@ def _boxplots(records, controllers, path: Path) -> None:
     ax.set_ylabel("L2 of the worst joint [rad]")
     ax.grid(True, alpha=0.3)
     fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    try:
+        with atomic_open(path, "wb", what="the box plots") as fh:
+            fig.savefig(fh, dpi=100, format="png")
+    finally:
+        plt.close(fig)
 
 
-__all__ = ["sweep", "run_one", "rerun", "summarize", "CampaignError"]
+__all__ = ["sweep", "run_one", "rerun", "summarize", "table_md", "resume_command", "CampaignError"]

@@ -117,7 +117,13 @@ class ResultFileError(HybridCtlError, ValueError):
 
 
 class OutputFileError(HybridCtlError, OSError):
-    """A file hybridctl writes (e.g. a perturbed URDF) could not be written; the message names the path."""
+    """A file hybridctl writes (e.g. a perturbed URDF) could not be written; the message names the path.
+
+    ``filename`` is the path, ``errno`` the system's error number (None when unknown).
+    """
+
+    def __str__(self) -> str:  # the one-line message, not OSError's "[Errno n] strerror: filename"
+        return str(self.args[0]) if len(self.args) == 1 else super().__str__()
 
 
 class PortInUseError(HybridCtlError, OSError):

@@ -56,19 +56,18 @@ import hashlib
 import json
 import os
 import re
-import tempfile
 from collections.abc import Mapping
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
+from ._io import atomic_write
 from ._validate import as_vector, positive, reject_unknown
 from .errors import (
     FrameNotFoundError,
     ModelMismatchError,
     ModelNotFoundError,
-    OutputFileError,
     ParameterError,
     URDFError,
 )
@@ -276,31 +275,12 @@ def _writer_class():
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
-    """Write ``data`` to ``path`` through a temporary file in the same folder, then ``os.replace``.
+    """Write ``data`` to ``path`` atomically (:func:`hybridctl._io.atomic_write`).
 
     Readers never see half a file. An OSError becomes :class:`~hybridctl.errors.OutputFileError`
     naming ``path``.
     """
-    tmp = None
-    try:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-        os.replace(tmp, path)
-    except OSError as exc:
-        _discard(tmp)
-        raise OutputFileError(
-            exc.errno, f"could not write the perturbed URDF {str(path)!r}: {exc.strerror or exc}", str(path)
-        ) from exc
-    except BaseException:
-        _discard(tmp)
-        raise
-
-
-def _discard(tmp) -> None:
-    if tmp is not None and os.path.exists(tmp):
-        os.unlink(tmp)
+    atomic_write(path, data, what="the perturbed URDF")
 
 
 # ------------------------------------------------------------------------------------------------

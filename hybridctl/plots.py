@@ -4,6 +4,8 @@
   torques over time (the layout of the paper's Figs. 3–4: one column per joint for n ≤ 3,
   joints overlaid for larger n).
 * :func:`plot_parts`: τ and its named parts (τ0, u_n, u_h, u_s, u_w) per joint, and ‖W‖_F.
+
+Every figure is written atomically (:func:`save_figure`): a failed write leaves the old file or none.
 """
 
 from __future__ import annotations
@@ -16,20 +18,32 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from ._io import atomic_open  # noqa: E402
+
 PART_ORDER = ("tau0", "u_n", "u_h", "u_s", "u_w")
 PART_LABEL = {"tau0": "τ0 (CTC)", "u_n": "u_n (network)", "u_h": "u_h (H∞)", "u_s": "u_s (VSC)",
               "u_w": "u_w (weight bound)"}
 
 
 def _save(fig, path, title: str | None) -> Path:
-    """Title, tight layout, write (creating the folder), close; returns the path."""
+    """Title, tight layout, write atomically (creating the folder), close; returns the path."""
     if title:
         fig.suptitle(title)
     fig.tight_layout()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    try:
+        save_figure(fig, path, dpi=110)
+    finally:
+        plt.close(fig)
+    return path
+
+
+def save_figure(fig, path, *, dpi: int = 110, what: str = "the figure") -> Path:
+    """``fig.savefig`` to ``path`` atomically (a temporary file renamed over it; the format from the suffix)."""
+    path = Path(path)
+    fmt = path.suffix.lstrip(".").lower() or "png"
+    with atomic_open(path, "wb", what=what) as fh:
+        fig.savefig(fh, dpi=dpi, format=fmt)
     return path
 
 
@@ -112,4 +126,4 @@ def plot_comparison(results: dict, path, *, title: str | None = None) -> Path:
     return _save(fig, path, title)
 
 
-__all__ = ["plot_tracking", "plot_parts", "plot_comparison"]
+__all__ = ["plot_tracking", "plot_parts", "plot_comparison", "save_figure"]

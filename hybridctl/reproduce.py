@@ -20,7 +20,6 @@ references, τ_d = [5e^{−t}, −5e^{−t}], q(0) = [2, 2] rad, q̇(0) = 0):
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import tempfile
@@ -33,6 +32,7 @@ import numpy as np
 import pinocchio as pin
 
 from . import __version__
+from ._io import atomic_write, write_json
 from ._validate import positive
 from .errors import HybridCtlError, ParameterError
 
@@ -279,8 +279,8 @@ def _write_all(out: Path, results, records, seed_l2, nominal, T, horizons, seeds
             lam = np.linalg.eigvals(np.linalg.solve(S[:, 2:], S[:, :2])).real
             table["p_selection"][rule] = {"L2": r.l2(t_end=T).tolist(), "sliding_rate": sorted(lam.tolist()),
                                           "residual_17": rec["residual"]}
-    (out / "table1.json").write_text(json.dumps(table, indent=2, default=_np_default))
-    (out / "table1.md").write_text(_table_md(table, results))
+    write_json(out / "table1.json", table, default=_np_default)
+    atomic_write(out / "table1.md", _table_md(table, results))
     def upto_T(case):  # the figures show the table's horizon, not the longer convention runs
         return results[case].truncated(int(round(T / results[case].meta["dt"])) + 1)
 
@@ -300,10 +300,10 @@ def _write_all(out: Path, results, records, seed_l2, nominal, T, horizons, seeds
                     out / "errors.png", title="Tracking errors, all cases")
     hinf = {c: _hinf_row(results[c].truncated(int(round(T / 1e-3)) + 1), records[c], nominal)
             for c in HYBRID_CASES if c in results}
-    (out / "hinf.md").write_text(_hinf_md(hinf, records, T))
+    atomic_write(out / "hinf.md", _hinf_md(hinf, records, T))
     table["hinf"] = hinf
-    (out / "table1.json").write_text(json.dumps(table, indent=2, default=_np_default))
-    (out / "report.md").write_text(_report_md(table, records, T))
+    write_json(out / "table1.json", table, default=_np_default)
+    atomic_write(out / "report.md", _report_md(table, records, T))
     return table
 
 

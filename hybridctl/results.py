@@ -26,6 +26,7 @@ from pathlib import Path
 import numpy as np
 import pinocchio as pin
 
+from ._io import atomic_open, dumps
 from .errors import HybridCtlError, ModelNotFoundError, ResultFileError
 from .metrics import l2_norm, summarize
 from .models import BUNDLED, RobotModel, as_robot_model, build_from_urdf, check_same_joints, erd_robot_names, load_model
@@ -113,15 +114,22 @@ class SimResult:
         arrays.update({f"signal/{k}": v for k, v in self.signals.items()})
         arrays.update({f"saturation/{k}": np.asarray(v) for k, v in self.saturation.items()})
         header = {"format": FORMAT, "meta": self.meta, "diverged": self.diverged, "divergence": self.divergence}
-        arrays["header"] = np.array(json.dumps(header, default=_json_default))
-        path.parent.mkdir(parents=True, exist_ok=True)
-        with open(path, "wb") as fh:
+        arrays["header"] = np.array(dumps(header, default=_json_default))  # strict JSON: no NaN tokens
+        with atomic_open(path, "wb", what="the result") as fh:  # a failure leaves the old file or none
             np.savez_compressed(fh, **arrays)
         return path
 
     @classmethod
     def load(cls, path) -> SimResult:
-        """Read a result written by :meth:`save`; ResultFileError if it is not one."""
+        """Read a result written by :meth:`save`.
+
+        Raises
+        ------
+        ResultFileError
+            For anything that is not a readable hybridctl result: a missing file, a file that is
+            not an .npz, a damaged archive, a header that is not JSON or lacks its fields, arrays
+            of the wrong kind or of inconsistent shapes.
+        """
         path = Path(path)
         if not path.is_file():
             raise ResultFileError(f"no such result file: {str(path)!r}")
@@ -129,16 +137,17 @@ class SimResult:
             with np.load(path, allow_pickle=False) as z:
                 data = {k: z[k] for k in z.files}
         except Exception as exc:
-            raise ResultFileError(f"{str(path)!r} is not a hybridctl result (.npz): {exc}") from exc
+            raise ResultFileError(f"{str(path)!r} is not a hybridctl result (.npz): {_why(exc)}") from exc
         if "header" not in data:
             raise ResultFileError(f"{str(path)!r} is an .npz but not a hybridctl result (no header)")
-        header = json.loads(str(data.pop("header")))
-        if header.get("format") != FORMAT:
-            raise ResultFileError(f"{str(path)!r} has format {header.get('format')!r}, expected {FORMAT!r}")
+        header = _header(data.pop("header"), path)
         groups = {"part": {}, "signal": {}, "saturation": {}}
         for key in [k for k in data if "/" in k]:
             g, name = key.split("/", 1)
+            if g not in groups:
+                raise ResultFileError(f"{str(path)!r} has an unknown array {key!r}")
             groups[g][name] = data.pop(key)
+        _check_arrays(data, groups, path)
         return cls(**data, parts=groups["part"], signals=groups["signal"], saturation=groups["saturation"],
                    meta=header["meta"], diverged=header["diverged"], divergence=header["divergence"])
 
@@ -152,6 +161,61 @@ class SimResult:
             parts={n: a[:k] for n, a in self.parts.items()},
             signals={n: a[:k] for n, a in self.signals.items()},
         )
+
+
+_STATE_FIELDS = ("t", "q", "v", "q_d", "v_d", "a_d", "e", "edot")
+_PERIOD_FIELDS = ("tau", "tau_cmd", "tau_d")
+
+
+def _why(exc: BaseException) -> str:
+    """One line: the exception's type and its first line."""
+    text = str(exc).strip().splitlines()
+    return f"{type(exc).__name__}: {text[0]}" if text else type(exc).__name__
+
+
+def _header(raw, path: Path) -> dict:
+    """The JSON header of a result file, checked: format tag, meta dict, diverged bool, divergence."""
+    try:
+        if raw.dtype.kind != "U" or raw.ndim != 0:
+            raise TypeError(f"a {raw.dtype} array of shape {raw.shape}, expected one string")
+        header = json.loads(str(raw[()]))
+    except (ValueError, TypeError) as exc:
+        raise ResultFileError(f"{str(path)!r} has a damaged header ({_why(exc)})") from exc
+    if not isinstance(header, dict):
+        raise ResultFileError(f"{str(path)!r} has a header that is not a JSON object")
+    if header.get("format") != FORMAT:
+        raise ResultFileError(f"{str(path)!r} has format {header.get('format')!r}, expected {FORMAT!r}")
+    missing = [k for k in ("meta", "diverged", "divergence") if k not in header]
+    if missing:
+        raise ResultFileError(f"{str(path)!r} has a header without {missing}")
+    if not isinstance(header["meta"], dict) or not isinstance(header["diverged"], bool) or \
+            not (header["divergence"] is None or isinstance(header["divergence"], dict)):
+        raise ResultFileError(f"{str(path)!r} has a header whose meta/diverged/divergence are of the wrong type")
+    return header
+
+
+def _check_arrays(data: dict, groups: dict, path: Path) -> None:
+    """Every signal present, numeric, and of shapes that fit together ((N+1, ·) states, (N, ·) periods)."""
+    fields = _STATE_FIELDS + _PERIOD_FIELDS
+    missing = [k for k in fields if k not in data]
+    extra = sorted(set(data) - set(fields))
+    if missing or extra:
+        raise ResultFileError(f"{str(path)!r} is missing arrays {missing}" if missing else
+                              f"{str(path)!r} has unknown arrays {extra}")
+    arrays = [*(data[k] for k in fields), *groups["part"].values(), *groups["signal"].values(),
+              *groups["saturation"].values()]
+    if any(a.dtype.kind not in "fiub" for a in arrays):
+        raise ResultFileError(f"{str(path)!r} holds non-numeric arrays")
+    t = data["t"]
+    n1 = t.shape[0] if t.ndim == 1 else -1
+    if n1 < 1:
+        raise ResultFileError(f"{str(path)!r} has a time vector of shape {t.shape}, expected (N+1,)")
+    bad = [k for k in _STATE_FIELDS[1:] if data[k].ndim != 2 or data[k].shape[0] != n1]
+    bad += [k for k in _PERIOD_FIELDS if data[k].ndim != 2 or data[k].shape[0] != n1 - 1]
+    bad += [f"part/{k}" for k, a in groups["part"].items() if a.ndim != 2 or a.shape[0] != n1 - 1]
+    bad += [f"signal/{k}" for k, a in groups["signal"].items() if a.ndim != 1 or a.shape[0] != n1 - 1]
+    if bad:
+        raise ResultFileError(f"{str(path)!r} has arrays of inconsistent shapes: {bad} (t has {n1} samples)")
 
 
 def _json_default(o):

@@ -10,12 +10,12 @@ Examples::
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ._io import write_json
 from .errors import FrameNotFoundError, ParameterError
 
 PERTURB_KEYS = {"mass": "mass_scale", "length": "length_scale", "inertia": "inertia_scale",
@@ -123,10 +123,9 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
                                                         for x in nominal.effort_limit]})
     if out is not None:
         out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        r.save(out / "run.npz")
+        r.save(out / "run.npz")  # each file atomic: a failure leaves the old file or none
         plot_tracking(r, out / "plot.png", title=f"{preset.name}: {controller}")
-        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+        write_json(out / "summary.json", summary, what="the run summary", default=str)
     log(f"{preset.name} / {controller}: L2 = {np.array2string(np.array(summary['L2']), precision=4)} rad, "
         f"max|e| = {max(summary['max_abs_error']):.4f} rad, wall {wall:.2f} s"
         + (f", DIVERGED at t = {r.divergence['time']:.3f} s" if r.diverged else ""))

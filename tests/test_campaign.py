@@ -111,28 +111,4 @@ def test_existing_output_refused_then_resumed(tmp_path):
     again = sweep(out, force=True, **kw)
     assert again == full
 
-
-def test_full_disk_marks_campaign_incomplete(tmp_path, monkeypatch):
-    """A write that fails (disk full) stops the campaign with a clear error; it stays marked incomplete."""
-    import hybridctl.campaign as camp
-
-    class FullDisk:
-        def __init__(self, *a, **k):
-            pass
-
-        def __enter__(self):
-            return self
-
-        def __exit__(self, *exc):
-            return False
-
-        def write(self, text):
-            raise OSError(28, "No space left on device")
-
-        def flush(self):
-            pass
-
-    monkeypatch.setattr(camp, "open", FullDisk, raising=False)
-    with pytest.raises(CampaignError, match="No space left.*--resume"):
-        sweep(tmp_path / "f", robot="ur5", controllers=("ctc",), samples=1, duration=0.2, workers=1, **QUIET)
-    assert json.loads((tmp_path / "f" / "campaign.json").read_text())["status"] == "incomplete"
+# a full disk is injected for real (RLIMIT_FSIZE in a subprocess) in tests/test_durability.py

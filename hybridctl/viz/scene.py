@@ -14,11 +14,10 @@ from __future__ import annotations
 import base64
 import html as _html
 import json
-import os
-import secrets
 import webbrowser
 from pathlib import Path
 
+from .._io import atomic_write
 from ..errors import ResultFileError, VizError
 from ._common import INSTALL_HINT, _meshcat
 
@@ -223,24 +222,12 @@ def decode_static_html(text: str) -> list[dict]:
 
 
 def _write_text_atomic(path: Path, text: str) -> Path:
-    """Write ``text`` (UTF-8) to ``path`` through a temporary file in the same folder and ``os.replace``.
+    """Write ``text`` (UTF-8) to ``path`` atomically (:func:`hybridctl._io.atomic_write`).
 
-    A reader never sees a half-written file, and an error leaves no partial file behind.
+    A reader never sees a half-written file, and an error leaves no partial file behind; an
+    OSError becomes :class:`~hybridctl.errors.OutputFileError` naming the path.
     """
-    tmp = path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
-    # O_EXCL: never another file; mode 0o666 less the umask, as a plain open() would give the file
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o666)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as fh:
-            fh.write(text)
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    return path
+    return atomic_write(path, text, what="the HTML page")
 
 
 __all__ = ["decode_static_html", "COMMAND_TIMEOUT"]

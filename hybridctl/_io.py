@@ -59,6 +59,21 @@ def os_error(exc: OSError, path, operation: str, what: str = "", step: str = "")
     return err
 
 
+def check_output_folder(out, option: str = "--out") -> Path:
+    """``out`` is a folder that exists and is writable, or can be created; else OutputFileError (nothing is written)."""
+    out = Path(out)
+    if out.exists() and not out.is_dir():
+        raise OutputFileError(f"{option} {str(out)!r} exists and is not a folder")
+    probe = out
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    if not probe.is_dir():
+        raise OutputFileError(f"{option} {str(out)!r} cannot be created: {str(probe)!r} is a file, not a folder")
+    if not os.access(probe, os.W_OK | os.X_OK):
+        raise OutputFileError(f"{option} {str(out)!r} is not writable (no write permission on {str(probe)!r})")
+    return out
+
+
 def _tmp_name(path: Path) -> Path:
     return path.parent / f".{path.name}.{secrets.token_hex(6)}.tmp"
 
@@ -153,4 +168,5 @@ def write_json(path, obj, *, what: str = "", default=None, indent: int | None = 
     return atomic_write(path, dumps(obj, default=default, indent=indent) + "\n", what=what)
 
 
-__all__ = ["atomic_open", "atomic_write", "dumps", "jsonable", "os_error", "write_json", "NO_SPACE"]
+__all__ = ["atomic_open", "atomic_write", "check_output_folder", "dumps", "jsonable", "os_error", "write_json",
+           "NO_SPACE"]

@@ -28,14 +28,49 @@ from .errors import HybridCtlError
 DEFAULT_VIEWER_PORT = 7000
 
 
+class _Parser(argparse.ArgumentParser):
+    """An ArgumentParser whose errors are one line (exit 2), naming the subcommand and pointing at --help."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _positive_float(text: str) -> float:
+    """argparse type: a finite number > 0."""
+    try:
+        x = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (x > 0 and x != float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return x
+
+
+def _int_at_least(minimum: int):
+    def parse(text: str) -> int:
+        try:
+            n = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}") from None
+        if n < minimum:
+            raise argparse.ArgumentTypeError(f"expected an integer >= {minimum}, got {text!r}")
+        return n
+
+    parse.__name__ = f"integer >= {minimum}"
+    return parse
+
+
+_seed, _count = _int_at_least(0), _int_at_least(1)
+
+
 # -- reproduce --------------------------------------------------------------------------------------------
 def _add_reproduce(sub) -> None:
     p = sub.add_parser("reproduce", help="reproduce the paper's two-link study (Table 1, Figs. 3-4, H-inf bound)")
     p.add_argument("--out", default="results/paper", help="output folder (default: results/paper)")
-    p.add_argument("--duration", type=float, default=10.0, help="horizon T of Table 1 [s] (default 10)")
-    p.add_argument("--seeds", type=int, default=10, help="seeds of the network weights for the spread (default 10)")
+    p.add_argument("--duration", type=_positive_float, default=10.0, help="horizon T of Table 1 [s] (default 10)")
+    p.add_argument("--seeds", type=_count, default=10, help="seeds of the network weights for the spread (default 10)")
     p.add_argument("--cases", default="", help="comma-separated subset of cases (default: all)")
-    p.add_argument("--workers", type=int, default=None, help="processes (default: up to 2)")
+    p.add_argument("--workers", type=_count, default=None, help="processes (default: up to 2)")
     p.set_defaults(func=_cmd_reproduce)
 
 
@@ -68,9 +103,9 @@ def _add_run(sub) -> None:
     p.add_argument("--perturb", help="perturbation of the nominal: mass=1.2,length=1.0,payload=2.0@frame,"
                                      "spread=0.2,com=0.01,seed=0")
     p.add_argument("--controller", default="hybrid", choices=CONTROLLERS, help="controller (default hybrid)")
-    p.add_argument("--duration", type=float, default=None, help="horizon [s] (default: the preset's)")
-    p.add_argument("--seed", type=int, default=0, help="seed of the perturbation and the network")
-    p.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
+    p.add_argument("--duration", type=_positive_float, default=None, help="horizon [s] (default: the preset's)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the perturbation and the network")
+    p.add_argument("--dt", type=_positive_float, default=1e-3, help="control period [s]")
     p.add_argument("--no-limits", action="store_true", help="do not clamp torques to the effort limits")
     p.add_argument("--out", default=None, help="folder for run.npz, plot.png and summary.json")
     add_viz_arguments(p)
@@ -100,27 +135,33 @@ def _add_sweep(sub) -> None:
     p.add_argument("--robot", required=True, help="preset name")
     p.add_argument("--scenario", default="default", help="scenario name (default: <robot>/default)")
     p.add_argument("--controllers", default="ctc,hybrid", help="comma-separated controller names")
-    p.add_argument("--samples", type=int, default=20)
-    p.add_argument("--duration", type=float, default=5.0)
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--dt", type=float, default=1e-3)
+    p.add_argument("--samples", type=_count, default=20, help="sampled plants (default 20)")
+    p.add_argument("--duration", type=_positive_float, default=5.0, help="horizon [s] (default 5)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the sampled plants (default 0)")
+    p.add_argument("--dt", type=_positive_float, default=1e-3, help="control period [s] (default 0.001)")
     p.add_argument("--backend", choices=("local", "ray"), default="local")
-    p.add_argument("--workers", type=int, default=None, help="processes / Ray CPUs (default: up to 2)")
+    p.add_argument("--workers", type=_count, default=None, help="processes / Ray CPUs (default: up to 2)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
     p.add_argument("--out", required=True)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--force", action="store_true", help="overwrite an existing output folder")
-    g.add_argument("--resume", action="store_true", help="continue an incomplete campaign in --out")
+    g.add_argument("--resume", action="store_true", help="continue an incomplete campaign in --out (repairs a cut "
+                   "last line, runs again the runs that failed with an error)")
     p.set_defaults(func=_cmd_sweep)
 
 
 def _cmd_sweep(args) -> int:
+    """Exit 0 when every run ended (diverged or not), 1 when some failed with an error."""
     from .campaign import sweep
 
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
-    sweep(args.out, robot=args.robot, controllers=controllers, samples=args.samples, duration=args.duration,
-          seed=args.seed, scenario=args.scenario, backend=args.backend, workers=args.workers,
-          address=args.address, dt=args.dt, force=args.force, resume=args.resume)
+    summary = sweep(args.out, robot=args.robot, controllers=controllers, samples=args.samples,
+                    duration=args.duration, seed=args.seed, scenario=args.scenario, backend=args.backend,
+                    workers=args.workers, address=args.address, dt=args.dt, force=args.force, resume=args.resume)
+    if summary["errors"]:
+        print(f"hybridctl sweep: {summary['errors']} of {summary['runs']} runs failed with an error (the first: "
+              f"{summary['first_error']}); --resume runs them again", file=sys.stderr)
+        return 1
     return 0
 
 
@@ -167,7 +208,7 @@ def _add_replay(sub) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``hybridctl`` parser with every subcommand."""
-    parser = argparse.ArgumentParser(prog="hybridctl", description=__doc__.split("\n\n")[0])
+    parser = _Parser(prog="hybridctl", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"hybridctl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
     for add in (_add_reproduce, _add_run, _add_sweep, _add_replay):
@@ -182,14 +223,30 @@ def main(argv=None) -> int:
     try:
         return int(args.func(args) or 0)
     except HybridCtlError as exc:
-        print(f"hybridctl {args.command}: error: {exc}", file=sys.stderr)
+        print(f"hybridctl {args.command}: error: {_one_line(exc)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
+    except KeyboardInterrupt as exc:  # a campaign's message says how to resume it
+        print(f"interrupted: {exc}" if str(exc) else "interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # `hybridctl ... | head`: the reader left; nothing to report
-        sys.stderr.close()
+        _quiet_stdout()
         return 0
+
+
+def _one_line(exc: BaseException) -> str:
+    return " ".join(str(exc).split()) or type(exc).__name__
+
+
+def _quiet_stdout() -> None:
+    """After a broken pipe: point stdout at /dev/null so that the interpreter's final flush cannot fail."""
+    import os
+
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        os.close(devnull)
+    except (OSError, ValueError):
+        pass
 
 
 __all__ = ["build_parser", "main", "add_viz_arguments", "add_replay_arguments", "run_replay"]

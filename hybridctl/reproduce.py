@@ -32,7 +32,8 @@ import numpy as np
 import pinocchio as pin
 
 from . import __version__
-from ._io import atomic_write, write_json
+from ._io import atomic_write, os_error, write_json
+from ._settings import check_horizon, workers_value
 from ._validate import positive
 from .errors import HybridCtlError, ParameterError
 
@@ -176,6 +177,10 @@ def reproduce(out, *, T: float = T_DEFAULT, horizons=HORIZONS, seeds: int = 10, 
     out = Path(out)
     _check_out(out)
     T_run = max(horizons)
+    workers = workers_value(workers, "workers")
+    check_horizon(T_run, 1e-3, 2, runs=workers or 1, duration_option="T (horizon)", dt_option="dt")
+    for h in horizons:
+        check_horizon(h, 1e-3, 2, duration_option="horizon", dt_option="dt")
     jobs = [(c, T_run, 0) for c in cases]
     jobs += [(c, T, s) for c in ("hybrid_paper", "hybrid_designed") if c in cases for s in range(1, seeds)]
     if "hybrid_designed" in cases:
@@ -198,12 +203,19 @@ def reproduce(out, *, T: float = T_DEFAULT, horizons=HORIZONS, seeds: int = 10, 
     wall = time.perf_counter() - t_all
     nominal = _setup().nominal
 
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent if out.parent.exists() else None))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    except OSError as exc:
+        raise os_error(exc, out, "write", "the reproduction", "creating a temporary folder beside it") from exc
     try:
         table = _write_all(tmp, results, records, seed_l2, nominal, T, horizons, seeds, wall, workers, p_rules)
-        out.mkdir(parents=True, exist_ok=True)
-        for f in tmp.iterdir():
-            shutil.move(str(f), out / f.name)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            for f in tmp.iterdir():
+                os.replace(f, out / f.name)  # same file system: each file appears whole
+        except OSError as exc:
+            raise os_error(exc, out, "write", "the reproduction", "moving the files in") from exc
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     log(f"wrote {out}/ (table1.md, table1.json, fig3.png, fig4.png, torques.png, hinf.md, report.md) in {wall:.1f} s")

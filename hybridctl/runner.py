@@ -15,7 +15,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ._io import write_json
+from ._io import check_output_folder, write_json
+from ._settings import check_horizon, seed_value
 from .errors import FrameNotFoundError, ParameterError
 
 PERTURB_KEYS = {"mass": "mass_scale", "length": "length_scale", "inertia": "inertia_scale",
@@ -37,10 +38,20 @@ def parse_perturb(spec: str) -> dict:
                 raise ParameterError(f"--perturb payload must be MASS@FRAME (e.g. 2.0@tool0), got {val!r}")
             out["payload"], out["payload_frame"] = _number(mass, "payload"), frame.strip()
         elif key in PERTURB_KEYS:
-            out[PERTURB_KEYS[key]] = int(val) if key == "seed" else _number(val, key)
+            out[PERTURB_KEYS[key]] = _seed(val) if key == "seed" else _number(val, key)
         else:
             raise ParameterError(f"unknown --perturb key {key!r}; valid keys: {sorted([*PERTURB_KEYS, 'payload'])}")
     return out
+
+
+def _seed(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise ParameterError(f"--perturb seed must be an integer >= 0, got {text.strip()!r}")
+    return n
 
 
 def _number(text: str, name: str) -> float:
@@ -94,9 +105,13 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
 
     if (robot is None) == (urdf is None):
         raise ParameterError("give exactly one of --robot NAME or --urdf PATH")
+    seed_value(seed)
+    if out is not None:
+        check_output_folder(out)  # before simulating: nothing is written for a bad --out
     preset = presets[robot] if robot else custom_preset(urdf)
     load_geometry = bool(viz)
     nominal = preset.nominal(load_geometry=load_geometry)
+    check_horizon(preset.T if duration is None else duration, dt, nominal.nv)
     act = _actual_arm(preset, nominal, actual_urdf, perturb_spec, load_geometry)
     exp = preset.experiment(seed, actual=act, load_geometry=load_geometry, T=duration, dt=dt,
                             torque_limits=torque_limits)

@@ -19,13 +19,23 @@ A plant (:class:`Plant`) is the actual arm the controller drives: it holds the
 state, clamps the torque to what the arm can give, advances one control period
 with the torque held, and says when its state has diverged.
 :class:`hybridctl.plants.PinocchioPlant` is the reference implementation.
+
+A controller factory (:class:`ControllerFactory`, the values of
+``hybridctl.controllers.REGISTRY``) builds one from a nominal model and keywords:
+``factory(robot, *, seed, **params) -> Controller``, where ``params`` are the CTC gains
+``Kp``, ``Kv`` the controller is matched to and every parameter of its own; an unknown
+keyword is an UnknownKeywordError, two keywords that set the same thing a ParameterError.
+The controller's ``name`` is its registry key.
 """
 
 from __future__ import annotations
 
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Any, Protocol, runtime_checkable
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from .models import RobotModel
 
 
 @runtime_checkable
@@ -68,6 +78,12 @@ class Plant(Protocol):
         """JSON-serialisable description, recorded in results."""
 
 
+class ControllerFactory(Protocol):
+    """Structural type of a registry factory (see the module docstring)."""
+
+    def __call__(self, robot: RobotModel, *, seed: int, **params: Any) -> Controller: ...
+
+
 class ControllerBase:
     """Convenience base class: no internal state, no named parts."""
 
@@ -85,4 +101,4 @@ class ControllerBase:
         return {"name": self.name, "class": type(self).__name__}
 
 
-__all__ = ["Controller", "ControllerBase", "Plant"]
+__all__ = ["Controller", "ControllerFactory", "ControllerBase", "Plant"]

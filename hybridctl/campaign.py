@@ -446,7 +446,8 @@ def _preflight(robot: str, controller: str, dt: float) -> None:
 
     from .presets import presets
 
-    exp = presets[robot].experiment(T=dt, dt=dt)
+    preset = presets[robot]
+    exp = preset.experiment(actual=preset.nominal(), T=dt, dt=dt)  # the nominal as plant: writes nothing
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         exp.controller(controller)

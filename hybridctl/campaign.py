@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import plants
 from ._io import NO_SPACE, atomic_open, atomic_write, dumps, os_error, write_json
 from ._settings import check_horizon, seed_value, workers_value
 from .errors import HybridCtlError, OptionalDependencyError, OutputFileError, ParameterError
@@ -116,7 +117,9 @@ def _experiment(preset, scen, actual, sample: dict, task: dict):
     """The preset's experiment on this sample's plant, with the scenario's disturbance scale and sensors."""
     from .plants import MeasurementModel
 
-    exp = preset.experiment(actual=actual, T=task["duration"], dt=task["dt"], torque_limits=scen.torque_limits)
+    exp = preset.experiment(actual=actual, T=task["duration"], dt=task["dt"], torque_limits=scen.torque_limits,
+                            plant=task.get("plant") or scen.plant, unmodelled=scen.unmodelled,
+                            substeps=scen.substeps)
     changes = {}
     if scen.disturbance_scale != 1.0:
         changes["disturbance"] = lambda t, d=exp.disturbance, k=scen.disturbance_scale: k * d(t)
@@ -430,6 +433,7 @@ def resume_command(cfg: dict, out) -> str:
                      f"--scenario {shlex.quote(cfg['scenario'])}",
                      f"--controllers {shlex.quote(','.join(cfg['controllers']))}", f"--samples {cfg['samples']}",
                      f"--duration {cfg['duration']!r}", f"--seed {cfg['seed']}", f"--dt {cfg['dt']!r}",
+                     *([f"--plant {shlex.quote(cfg['plant'])}"] if cfg.get("plant") else []),
                      f"--out {shlex.quote(str(out))}", "--resume"])
 
 
@@ -453,7 +457,7 @@ def _preflight(robot: str, controller: str, dt: float) -> None:
         exp.controller(controller)
 
 
-def _validate(robot, scenario, controllers, samples, duration, seed, backend, workers, address, dt):
+def _validate(robot, scenario, controllers, samples, duration, seed, backend, workers, address, dt, plant=None):
     """Every setting of a campaign, checked before anything is written; returns (scenario, controllers, workers)."""
     from . import scenarios as sc
     from .controllers import NAMES
@@ -478,6 +482,8 @@ def _validate(robot, scenario, controllers, samples, duration, seed, backend, wo
         raise ParameterError(f"backend must be 'local' or 'ray', got {backend!r}")
     if address and backend != "ray":
         raise ParameterError(f"--address {address!r} is for the Ray backend: add --backend ray")
+    if plant is not None and plant not in plants.REGISTRY:
+        raise ParameterError(f"unknown plant {plant!r}; valid plants are {sorted(plants.REGISTRY)}")
     workers = workers_value(workers) or min(2, os.cpu_count() or 1)
     nv = preset.nominal().nv
     check_horizon(duration, dt, nv, runs=workers if backend == "local" else 1)
@@ -492,8 +498,10 @@ def _validate(robot, scenario, controllers, samples, duration, seed, backend, wo
 def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, duration: float = 5.0,
           seed: int = 0, scenario: str = "default", backend: str = "local", workers: int | None = None,
           address: str | None = None, dt: float = 1e-3, force: bool = False, resume: bool = False,
-          progress: bool | None = None, log=print) -> dict:
+          progress: bool | None = None, plant: str | None = None, log=print) -> dict:
     """Run a campaign (module docstring); returns the summary dict.
+
+    ``plant`` overrides the scenario's simulator (a key of :data:`hybridctl.plants.REGISTRY`).
 
     Every setting is checked before anything is written (ParameterError, CampaignError). One process
     at a time writes a folder (a lock; a second one gets CampaignError naming the first's PID). Each
@@ -503,8 +511,11 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
     the command that resumes it.
     """
     scen, controllers, workers = _validate(robot, scenario, controllers, samples, duration, seed, backend,
-                                           workers, address, dt)
+                                           workers, address, dt, plant)
+    plant = plant or scen.plant
     cfg = _config(robot, scen.name, controllers, samples, duration, seed, dt)
+    if plant != "pinocchio":
+        cfg["plant"] = plant
     out = Path(out)
     _inspect(out, cfg, resume, force)  # refuse before anything is written ...
     _check_writable(out)
@@ -526,7 +537,7 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
         if mode == "resume":
             log(f"resuming: {len(done)} of {samples * len(controllers)} runs already done")
         tasks = [{"scenario": scen.name, "controller": c, "sample": scen.sample(i, seed), "duration": duration,
-                  "dt": dt} for i in range(samples) for c in controllers if (i, c) not in done]
+                  "dt": dt, "plant": plant} for i in range(samples) for c in controllers if (i, c) not in done]
         return _execute(out, cfg, tasks, backend, workers, address, progress, log)
 
 

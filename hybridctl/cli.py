@@ -10,6 +10,9 @@ Subcommands
     A Monte Carlo campaign: every controller on the same sampled plants (local pool or Ray).
 ``hybridctl check --robot NAME | --urdf PATH``
     Cross-check Pinocchio against MuJoCo on an arm: M, nle, forward dynamics, a closed loop (needs ``mujoco``).
+``hybridctl certify --robot NAME [--spread mass=0.2,com=0.005,payload=1.2@frame]``
+    What Theorem 1 guarantees for a parameter spread: the covering structure, a verified P, ρ, or the largest
+    certifiable fraction (see :mod:`hybridctl.certify`).
 ``hybridctl replay run.npz``
     Replay a saved result in meshcat (needs the ``viz`` extra).
 
@@ -98,6 +101,20 @@ def add_viz_arguments(parser) -> None:
     group.add_argument("--no-wait", action="store_true", help="with --viz: exit at the end instead of serving on")
 
 
+def _add_plant_arguments(p, *, unmodelled: bool) -> None:
+    from .plants import REGISTRY as PLANTS
+
+    p.add_argument("--plant", default=None if not unmodelled else "pinocchio", choices=sorted(PLANTS),
+                   help="the simulator of the actual arm (default: pinocchio" + ("" if unmodelled else
+                                                                                 ", or the scenario's") + ")")
+    if unmodelled:
+        p.add_argument("--unmodelled", default=None, metavar="SPEC",
+                       help="joint dynamics only the plant has: damping=N·m·s/rad,armature=kg·m²,friction=N·m, "
+                            "a scalar or one value per joint separated by ':' (default: none)")
+        p.add_argument("--substeps", type=int, default=None, help="plant integration steps per control period "
+                       "(default: 1 for pinocchio, 10 for mujoco)")
+
+
 def _add_run(sub) -> None:
     p = sub.add_parser("run", help="simulate a preset or URDF with a controller")
     g = p.add_mutually_exclusive_group(required=True)
@@ -111,6 +128,7 @@ def _add_run(sub) -> None:
     p.add_argument("--seed", type=_seed, default=0, help="seed of the perturbation and the network")
     p.add_argument("--dt", type=_positive_float, default=1e-3, help="control period [s]")
     p.add_argument("--no-limits", action="store_true", help="do not clamp torques to the effort limits")
+    _add_plant_arguments(p, unmodelled=True)
     p.add_argument("--out", default=None, help="folder for run.npz, plot.png and summary.json")
     add_viz_arguments(p)
     p.set_defaults(func=_cmd_run)
@@ -122,7 +140,8 @@ def _cmd_run(args) -> int:
     viz = {"port": args.port, "open": args.open, "speed": args.viz_speed} if args.viz else False
     r, _ = run(robot=args.robot, urdf=args.urdf, actual_urdf=args.actual, perturb_spec=args.perturb,
                controller=args.controller, duration=args.duration, seed=args.seed, out=args.out, dt=args.dt,
-               torque_limits=False if args.no_limits else None, viz=viz)
+               torque_limits=False if args.no_limits else None, viz=viz, plant=args.plant,
+               unmodelled=args.unmodelled, substeps=args.substeps)
     if viz and viz.get("live") is not None:
         if args.no_wait:
             viz["live"].viewer.close()
@@ -146,6 +165,7 @@ def _add_sweep(sub) -> None:
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--workers", type=_count, default=None, help="processes / Ray CPUs (default: up to 2)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    _add_plant_arguments(p, unmodelled=False)
     p.add_argument("--out", required=True)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--force", action="store_true", help="overwrite an existing output folder")
@@ -161,7 +181,8 @@ def _cmd_sweep(args) -> int:
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     summary = sweep(args.out, robot=args.robot, controllers=controllers, samples=args.samples,
                     duration=args.duration, seed=args.seed, scenario=args.scenario, backend=args.backend,
-                    workers=args.workers, address=args.address, dt=args.dt, force=args.force, resume=args.resume)
+                    workers=args.workers, address=args.address, dt=args.dt, force=args.force, resume=args.resume,
+                    plant=args.plant)
     if summary["errors"]:
         print(f"hybridctl sweep: {summary['errors']} of {summary['runs']} runs failed with an error (the first: "
               f"{summary['first_error']}); --resume runs them again", file=sys.stderr)
@@ -255,13 +276,48 @@ def _add_replay(sub) -> None:
     add_replay_arguments(p)
     p.set_defaults(func=run_replay)
 
+# -- certify ----------------------------------------------------------------------------------------------
+def _add_certify(sub) -> None:
+    p = sub.add_parser("certify", help="what Theorem 1 guarantees for an arm's parameter spread (H-inf bound (24))")
+    p.add_argument("--robot", required=True, help="preset name (see hc.presets)")
+    p.add_argument("--spread", default=None, help="mass=0.2,com=0.005,payload=1.2@frame (default: the preset's "
+                                                  "mass_spread, com_spread and payload)")
+    p.add_argument("--kp", type=float, default=None, help="CTC Kp [1/s^2] (default: the preset's)")
+    p.add_argument("--kv", type=float, default=None, help="CTC Kv [1/s] (default: the preset's)")
+    p.add_argument("--box", default="0.05,0.5", help="error box |e| [rad], |edot| [rad/s] (default 0.05,0.5)")
+    p.add_argument("--cover", choices=("bound", "sampled"), default="bound",
+                   help="bound: exact over the parameter box (default); sampled: sampled plants")
+    p.add_argument("--states", type=int, default=25, help="sampled states (default 25)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_certify)
+
+
+def _cmd_certify(args) -> int:
+    from .certify import Box, Spread, certify
+    from .errors import ParameterError
+    from .presets import presets
+
+    preset = presets[args.robot]
+    nominal = preset.nominal()
+    spread = (Spread.from_preset(preset) if args.spread is None
+              else Spread.parse(args.spread, payload_frame=preset.ee_frame or None))
+    try:
+        e, edot = (float(x) for x in args.box.split(","))
+    except ValueError:
+        raise ParameterError(f"--box {args.box!r}: expected two numbers E,EDOT, e.g. 0.05,0.5") from None
+    gains = (preset.Kp if args.kp is None else args.kp, preset.Kv if args.kv is None else args.kv)
+    cert = certify(nominal, spread, preset.reference(nominal), gains, box=Box(e, edot), horizon=preset.T,
+                   cover=args.cover, states=args.states, seed=args.seed)
+    print(cert.report())
+    return 0 if cert.certified else 1
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``hybridctl`` parser with every subcommand."""
     parser = _Parser(prog="hybridctl", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"hybridctl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_reproduce, _add_run, _add_sweep, _add_check, _add_replay):
+    for add in (_add_reproduce, _add_run, _add_sweep, _add_check, _add_replay, _add_certify):
         add(sub)
     return parser
 

@@ -549,29 +549,33 @@ def _execute(out: Path, cfg: dict, tasks: list, backend, workers, address, progr
     """Run ``tasks``, append each record as it arrives, then write the summary, table and box plots."""
     jsonl = out / "samples.jsonl"
     total = cfg["samples"] * len(cfg["controllers"])
-    _status(out, cfg, "incomplete", pid=os.getpid(), host=socket.gethostname(), started=time.time(),
-            backend=backend, workers=workers)
-    bar = _bar(len(tasks), progress)
+    records = bar = None
+    gen = iter(())
     t0 = time.perf_counter()
-    records = _Records(jsonl)
-    gen = _local(tasks, workers) if backend == "local" else _ray(tasks, address, workers)
     try:
+        _status(out, cfg, "incomplete", pid=os.getpid(), host=socket.gethostname(), started=time.time(),
+                backend=backend, workers=workers)
+        bar = _bar(len(tasks), progress)
+        records = _Records(jsonl)
+        gen = _local(tasks, workers) if backend == "local" else _ray(tasks, address, workers)
         for rec in gen:
             records.append(rec)
             if bar is not None:
                 bar.update(1)
     except KeyboardInterrupt:
         gen.close()  # stops the workers now
-        n = total - len(tasks) + records.count
+        n = total - len(tasks) + (records.count if records else 0)
         _try_status(out, cfg, "incomplete", stopped="interrupted", runs_recorded=n)
         raise KeyboardInterrupt(f"{n} of {total} runs are recorded in {jsonl}; continue with: "
                                 f"{resume_command(cfg, out)}") from None
     except CampaignError as exc:
         gen.close()
-        _try_status(out, cfg, "incomplete", stopped=str(exc), runs_recorded=total - len(tasks) + records.count)
+        _try_status(out, cfg, "incomplete", stopped=str(exc),
+                    runs_recorded=total - len(tasks) + (records.count if records else 0))
         raise
     finally:
-        records.close()
+        if records is not None:
+            records.close()
         if bar is not None:
             bar.close()
     wall = time.perf_counter() - t0

@@ -526,6 +526,24 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
             raise OptionalDependencyError('the Ray backend needs Ray: pip install "hybridctl[cluster]"') from None
         if address:
             _check_reachable(address)
+    try:
+        return _locked(out, cfg, scen, resume, force, backend, workers, address, progress, log)
+    except KeyboardInterrupt as exc:  # while starting or finishing: say how to go on when there is something to resume
+        if str(exc) or not (out / "campaign.json").is_file():
+            raise
+        if (_meta(out) or {}).get("status") == "complete":
+            raise KeyboardInterrupt(f"the campaign in {out} was already complete") from None
+        n = len({(r.get("sample"), r.get("controller")) for r in _read(out / "samples.jsonl")})
+        _try_status(out, cfg, "incomplete", stopped="interrupted", runs_recorded=n)
+        raise KeyboardInterrupt(f"{n} of {cfg['samples'] * len(cfg['controllers'])} runs are recorded in "
+                                f"{out / 'samples.jsonl'}; continue with: {resume_command(cfg, out)}") from None
+
+
+def _locked(out: Path, cfg: dict, scen, resume, force, backend, workers, address, progress, log) -> dict:
+    """The campaign under the folder lock: prepare the folder, run what is not yet recorded, finish."""
+    samples, controllers, seed, duration, dt = (cfg["samples"], cfg["controllers"], cfg["seed"], cfg["duration"],
+                                                cfg["dt"])
+    plant = cfg.get("plant", "pinocchio")
     with _FolderLock(out):
         mode = _inspect(out, cfg, resume, force)  # ... and again under the lock: another process may have written
         for f in out.glob(".*.tmp"):  # temporary files of an atomic write cut by a crash

@@ -109,8 +109,11 @@ def _interrupt_once(tmp_path, out, delay: float):
         p = _start(tmp_path, out, "--workers", "1")
         assert p.wait(timeout=300) == 0
         return took, True
-    assert "--resume" in err and str(out) in err, err
     meta = _strict((out / "campaign.json").read_text())
+    if meta["status"] == "complete":  # the signal came after the last file was written
+        assert "already complete" in err, err
+        return took, True
+    assert "--resume" in err and str(out) in err, err
     assert meta["status"] == "incomplete" and meta["stopped"] == "interrupted"
     assert meta["runs_recorded"] == len(_lines(out))  # the status agrees with the records on disk
     return took, False

@@ -20,7 +20,6 @@ references, τ_d = [5e^{−t}, −5e^{−t}], q(0) = [2, 2] rad, q̇(0) = 0):
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import tempfile
@@ -33,6 +32,8 @@ import numpy as np
 import pinocchio as pin
 
 from . import __version__
+from ._io import atomic_write, os_error, write_json
+from ._settings import check_horizon, workers_value
 from ._validate import positive
 from .controllers.ctc import ctc_roots
 from .errors import HybridCtlError, ParameterError
@@ -177,6 +178,10 @@ def reproduce(out, *, T: float = T_DEFAULT, horizons=HORIZONS, seeds: int = 10, 
     out = Path(out)
     _check_out(out)
     T_run = max(horizons)
+    workers = workers_value(workers, "workers")
+    check_horizon(T_run, 1e-3, 2, runs=workers or 1, duration_option="T (horizon)", dt_option="dt")
+    for h in horizons:
+        check_horizon(h, 1e-3, 2, duration_option="horizon", dt_option="dt")
     jobs = [(c, T_run, 0) for c in cases]
     jobs += [(c, T, s) for c in ("hybrid_paper", "hybrid_designed") if c in cases for s in range(1, seeds)]
     if "hybrid_designed" in cases:
@@ -199,12 +204,19 @@ def reproduce(out, *, T: float = T_DEFAULT, horizons=HORIZONS, seeds: int = 10, 
     wall = time.perf_counter() - t_all
     nominal = _setup().nominal
 
-    tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent if out.parent.exists() else None))
+    try:
+        out.parent.mkdir(parents=True, exist_ok=True)
+        tmp = Path(tempfile.mkdtemp(prefix=f".{out.name}.partial-", dir=out.parent))
+    except OSError as exc:
+        raise os_error(exc, out, "write", "the reproduction", "creating a temporary folder beside it") from exc
     try:
         table = _write_all(tmp, results, records, seed_l2, nominal, T, horizons, seeds, wall, workers, p_rules)
-        out.mkdir(parents=True, exist_ok=True)
-        for f in tmp.iterdir():
-            shutil.move(str(f), out / f.name)
+        try:
+            out.mkdir(parents=True, exist_ok=True)
+            for f in tmp.iterdir():
+                os.replace(f, out / f.name)  # same file system: each file appears whole
+        except OSError as exc:
+            raise os_error(exc, out, "write", "the reproduction", "moving the files in") from exc
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
     log(f"wrote {out}/ (table1.md, table1.json, fig3.png, fig4.png, torques.png, hinf.md, report.md) in {wall:.1f} s")
@@ -280,8 +292,8 @@ def _write_all(out: Path, results, records, seed_l2, nominal, T, horizons, seeds
             lam = np.linalg.eigvals(np.linalg.solve(S[:, 2:], S[:, :2])).real
             table["p_selection"][rule] = {"L2": r.l2(t_end=T).tolist(), "sliding_rate": sorted(lam.tolist()),
                                           "residual_17": rec["residual"]}
-    (out / "table1.json").write_text(json.dumps(table, indent=2, default=_np_default))
-    (out / "table1.md").write_text(_table_md(table, results))
+    write_json(out / "table1.json", table, default=_np_default)
+    atomic_write(out / "table1.md", _table_md(table, results))
     def upto_T(case):  # the figures show the table's horizon, not the longer convention runs
         return results[case].truncated(int(round(T / results[case].meta["dt"])) + 1)
 
@@ -301,10 +313,10 @@ def _write_all(out: Path, results, records, seed_l2, nominal, T, horizons, seeds
                     out / "errors.png", title="Tracking errors, all cases")
     hinf = {c: _hinf_row(results[c].truncated(int(round(T / 1e-3)) + 1), records[c], nominal)
             for c in HYBRID_CASES if c in results}
-    (out / "hinf.md").write_text(_hinf_md(hinf, records, T))
+    atomic_write(out / "hinf.md", _hinf_md(hinf, records, T))
     table["hinf"] = hinf
-    (out / "table1.json").write_text(json.dumps(table, indent=2, default=_np_default))
-    (out / "report.md").write_text(_report_md(table, records, T))
+    write_json(out / "table1.json", table, default=_np_default)
+    atomic_write(out / "report.md", _report_md(table, records, T))
     return table
 
 

@@ -10,12 +10,13 @@ Examples::
 from __future__ import annotations
 
 import dataclasses
-import json
 import time
 from pathlib import Path
 
 import numpy as np
 
+from ._io import check_output_folder, write_json
+from ._settings import check_horizon, seed_value
 from .errors import FrameNotFoundError, ParameterError
 from .plants import parse_unmodelled
 
@@ -38,10 +39,20 @@ def parse_perturb(spec: str) -> dict:
                 raise ParameterError(f"--perturb payload must be MASS@FRAME (e.g. 2.0@tool0), got {val!r}")
             out["payload"], out["payload_frame"] = _number(mass, "payload"), frame.strip()
         elif key in PERTURB_KEYS:
-            out[PERTURB_KEYS[key]] = int(val) if key == "seed" else _number(val, key)
+            out[PERTURB_KEYS[key]] = _seed(val) if key == "seed" else _number(val, key)
         else:
             raise ParameterError(f"unknown --perturb key {key!r}; valid keys: {sorted([*PERTURB_KEYS, 'payload'])}")
     return out
+
+
+def _seed(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise ParameterError(f"--perturb seed must be an integer >= 0, got {text.strip()!r}")
+    return n
 
 
 def _number(text: str, name: str) -> float:
@@ -100,9 +111,13 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
 
     if (robot is None) == (urdf is None):
         raise ParameterError("give exactly one of --robot NAME or --urdf PATH")
+    seed_value(seed)
+    if out is not None:
+        check_output_folder(out)  # before simulating: nothing is written for a bad --out
     preset = presets[robot] if robot else custom_preset(urdf)
     load_geometry = bool(viz)
     nominal = preset.nominal(load_geometry=load_geometry)
+    check_horizon(preset.T if duration is None else duration, dt, nominal.nv)
     act = _actual_arm(preset, nominal, actual_urdf, perturb_spec, load_geometry)
     if isinstance(unmodelled, str):
         unmodelled = parse_unmodelled(unmodelled)
@@ -131,10 +146,9 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
                                                         for x in nominal.effort_limit]})
     if out is not None:
         out = Path(out)
-        out.mkdir(parents=True, exist_ok=True)
-        r.save(out / "run.npz")
+        r.save(out / "run.npz")  # each file atomic: a failure leaves the old file or none
         plot_tracking(r, out / "plot.png", title=f"{preset.name}: {controller}")
-        (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
+        write_json(out / "summary.json", summary, what="the run summary", default=str)
     log(f"{preset.name} / {controller}: L2 = {np.array2string(np.array(summary['L2']), precision=4)} rad, "
         f"max|e| = {max(summary['max_abs_error']):.4f} rad, wall {wall:.2f} s"
         + (f", DIVERGED at t = {r.divergence['time']:.3f} s" if r.diverged else ""))

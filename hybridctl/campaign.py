@@ -42,7 +42,7 @@ import numpy as np
 from . import plants
 from ._io import NO_SPACE, atomic_open, atomic_write, dumps, os_error, write_json
 from ._settings import check_horizon, seed_value, workers_value
-from .errors import HybridCtlError, OptionalDependencyError, OutputFileError, ParameterError
+from .errors import CampaignError, HybridCtlError, OptionalDependencyError, OutputFileError, ParameterError
 
 try:
     import fcntl
@@ -50,10 +50,6 @@ except ImportError:  # pragma: no cover - Windows: no folder lock
     fcntl = None
 
 FORMAT = "hybridctl-campaign-1"
-
-
-class CampaignError(HybridCtlError, RuntimeError):
-    """A campaign cannot start or continue (existing output, unreachable cluster, full disk)."""
 
 
 def run_one(task: dict) -> dict:

@@ -108,6 +108,14 @@ class SourceError(HybridCtlError, RuntimeError):
         self.result = result
 
 
+class CampaignError(HybridCtlError, RuntimeError):
+    """A campaign cannot start or continue (existing output, another writer, unreachable cluster, full disk)."""
+
+
+class ReproduceError(HybridCtlError, ValueError):
+    """Bad arguments to reproduce (unknown case, horizon, output folder)."""
+
+
 class OptionalDependencyError(HybridCtlError, ImportError):
     """An optional extra (e.g. ``viz``) is needed but not installed."""
 
@@ -155,6 +163,8 @@ __all__ = [
     "SolverError",
     "DivergenceError",
     "SourceError",
+    "CampaignError",
+    "ReproduceError",
     "OptionalDependencyError",
     "ResultFileError",
     "OutputFileError",

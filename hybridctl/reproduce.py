@@ -36,7 +36,7 @@ from ._io import atomic_write, os_error, write_json
 from ._settings import check_horizon, workers_value
 from ._validate import positive
 from .controllers.ctc import ctc_roots
-from .errors import HybridCtlError, ParameterError
+from .errors import ParameterError, ReproduceError
 
 CASES = ("ctc", "hybrid_paper", "hybrid_designed", "hybrid_boundary", "floor", "ctc_on_ref",
          "hybrid_designed_on_ref")
@@ -49,10 +49,6 @@ Q0 = (2.0, 2.0)  # [rad] the paper's initial configuration
 T_DEFAULT = 10.0  # [s] horizon of the headline table (the paper does not state its T)
 HORIZONS = (5.0, 10.0, 20.0, 30.0)  # [s] the other plausible horizons reported
 BOUNDARY_E_TOL = 0.01  # [rad] boundary-layer width of Case 2c expressed as a position error
-
-
-class ReproduceError(HybridCtlError, ValueError):
-    """Bad arguments to reproduce (unknown case, horizon, output folder)."""
 
 
 def _setup():

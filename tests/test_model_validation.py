@@ -239,7 +239,8 @@ def test_tiago_perturbs_at_scale_one(tmp_path):
 
 def test_pinocchio_exceptions_are_hybridctl_errors():
     """b1_z1 leg locking (Pinocchio: "Several frames match the filter") and baxter's lock errors."""
-    with pytest.raises(URDFError, match=r"Pinocchio could not lock joints \['FR_hip_joint'\].*Several frames"):
+    with pytest.raises(URDFError, match=r"Pinocchio could not lock joints \['FR_hip_joint'\].*Several frames"), \
+            pytest.warns(hc.ModelWarning, match="bolted to the world"):
         hc.load_model("b1_z1", floating_base="fix", lock_joints=["FR_hip_joint"], load_geometry=False)
     with pytest.raises(HybridCtlError, match=r"'l_gripper_r_finger_joint' .* mimics 'l_gripper_l_finger_joint'"):
         hc.load_model("baxter", load_geometry=False)

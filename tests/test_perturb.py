@@ -17,6 +17,7 @@ from hybridctl.errors import (
     FrameNotFoundError,
     HybridCtlError,
     ModelMismatchError,
+    ModelWarning,
     ParameterError,
     UnsupportedJointError,
     URDFError,
@@ -398,7 +399,8 @@ def test_incomplete_inertial_is_refused(tmp_path):
     )
     bad = tmp_path / "partial.urdf"
     bad.write_text(text)
-    nominal = load_model(str(bad), load_geometry=False)
+    with pytest.warns(ModelWarning, match="incomplete <inertial>.*loaded massless"):
+        nominal = load_model(str(bad), load_geometry=False)
     with pytest.raises(URDFError, match=r"link 'link1'.*<inertia> without \['ixy'"):
         perturb(nominal, out_dir=tmp_path)
 

@@ -13,11 +13,15 @@ Subcommands
 ``hybridctl certify --robot NAME [--spread mass=0.2,com=0.005,payload=1.2@frame]``
     What Theorem 1 guarantees for a parameter spread: the covering structure, a verified P, ρ, or the largest
     certifiable fraction (see :mod:`hybridctl.certify`).
+``hybridctl tune --robot NAME --controllers smc,slotine_li,hybrid --trials N --out DIR``
+    An equal tuning budget per controller (Optuna TPE, needs ``hybridctl[tune]``), scored tuned against default
+    on held-out plants (see :mod:`hybridctl.tune`).
 ``hybridctl replay run.npz``
     Replay a saved result in meshcat (needs the ``viz`` extra).
 
 Each wrapper turns the parsed arguments into one library call (:func:`hybridctl.runner.run`,
-:func:`hybridctl.campaign.sweep`, :func:`hybridctl.reproduce.reproduce`, :func:`hybridctl.viz.replay`);
+:func:`hybridctl.campaign.sweep`, :func:`hybridctl.tune.tune`, :func:`hybridctl.reproduce.reproduce`,
+:func:`hybridctl.viz.replay`);
 the library functions take plain arguments and print through a ``log=`` callable.
 """
 
@@ -129,6 +133,8 @@ def _add_run(sub) -> None:
     p.add_argument("--dt", type=_positive_float, default=1e-3, help="control period [s]")
     p.add_argument("--no-limits", action="store_true", help="do not clamp torques to the effort limits")
     _add_plant_arguments(p, unmodelled=True)
+    p.add_argument("--params", default=None, metavar="FILE", help="JSON file of controller keywords on top of the "
+                   "preset's (e.g. params/<controller>.json written by hybridctl tune)")
     p.add_argument("--out", default=None, help="folder for run.npz, plot.png and summary.json")
     add_viz_arguments(p)
     p.set_defaults(func=_cmd_run)
@@ -141,7 +147,7 @@ def _cmd_run(args) -> int:
     r, _ = run(robot=args.robot, urdf=args.urdf, actual_urdf=args.actual, perturb_spec=args.perturb,
                controller=args.controller, duration=args.duration, seed=args.seed, out=args.out, dt=args.dt,
                torque_limits=False if args.no_limits else None, viz=viz, plant=args.plant,
-               unmodelled=args.unmodelled, substeps=args.substeps)
+               unmodelled=args.unmodelled, substeps=args.substeps, params=args.params)
     if viz and viz.get("live") is not None:
         if args.no_wait:
             viz["live"].viewer.close()
@@ -186,6 +192,51 @@ def _cmd_sweep(args) -> int:
     if summary["errors"]:
         print(f"hybridctl sweep: {summary['errors']} of {summary['runs']} runs failed with an error (the first: "
               f"{summary['first_error']}); --resume runs them again", file=sys.stderr)
+        return 1
+    return 0
+
+
+# -- tune -------------------------------------------------------------------------------------------------
+def _add_tune(sub) -> None:
+    p = sub.add_parser("tune", help="an equal tuning budget per controller, scored on held-out plants "
+                                    "(needs hybridctl[tune])")
+    p.add_argument("--robot", required=True, help="preset name")
+    p.add_argument("--controllers", default="smc,slotine_li,hybrid", help="comma-separated controllers to tune "
+                   "(default smc,slotine_li,hybrid; the default CTC always runs, for the chattering cap)")
+    p.add_argument("--scenario", default="default", help="scenario of the plants (default: <robot>/default)")
+    p.add_argument("--trials", type=_count, default=20, help="TPE trials per study (default 20)")
+    p.add_argument("--train-plants", type=_count, default=4, help="training plants per trial (default 4)")
+    p.add_argument("--test-plants", type=_count, default=12, help="held-out plants (default 12)")
+    p.add_argument("--sampler-seeds", type=_count, default=3, help="independent studies per controller (default 3)")
+    p.add_argument("--tune-gains", action="store_true", help="also tune the feedback gains Kp, Kv (all alike)")
+    p.add_argument("--cap", type=_positive_float, default=10.0,
+                   help="chattering cap relative to the default CTC's on the same plant (default 10)")
+    p.add_argument("--duration", type=_positive_float, default=1.0, help="horizon of each run [s] (default 1)")
+    p.add_argument("--dt", type=_positive_float, default=1e-3, help="control period [s] (default 0.001)")
+    p.add_argument("--seed", type=_seed, default=0, help="seed of the plants and the samplers (default 0)")
+    p.add_argument("--backend", choices=("local", "ray"), default="local")
+    p.add_argument("--workers", type=_count, default=None, help="processes / Ray CPUs (default: up to 2)")
+    p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    p.add_argument("--out", required=True)
+    g = p.add_mutually_exclusive_group()
+    g.add_argument("--force", action="store_true", help="overwrite an existing output folder")
+    g.add_argument("--resume", action="store_true", help="continue an interrupted study in --out")
+    p.set_defaults(func=_cmd_tune)
+
+
+def _cmd_tune(args) -> int:
+    """Exit 0 when every run ended (diverged or not), 1 when some failed with an error."""
+    from .tune import tune
+
+    controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
+    results = tune(args.out, robot=args.robot, controllers=controllers, trials=args.trials,
+                   train_plants=args.train_plants, test_plants=args.test_plants, scenario=args.scenario,
+                   seed=args.seed, sampler_seeds=args.sampler_seeds, tune_gains=args.tune_gains,
+                   duration=args.duration, dt=args.dt, cap=args.cap, backend=args.backend, workers=args.workers,
+                   address=args.address, force=args.force, resume=args.resume)
+    if results["errors"]:
+        print(f"hybridctl tune: {results['errors']} of {results['runs']} runs failed with an error (scored "
+              f"{results['penalty']:g} rad each); see evaluations.jsonl", file=sys.stderr)
         return 1
     return 0
 
@@ -317,7 +368,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="hybridctl", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"hybridctl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_reproduce, _add_run, _add_sweep, _add_check, _add_replay, _add_certify):
+    for add in (_add_reproduce, _add_run, _add_sweep, _add_check, _add_replay, _add_certify, _add_tune):
         add(sub)
     return parser
 

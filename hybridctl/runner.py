@@ -98,13 +98,17 @@ def _actual_arm(preset, nominal, actual_urdf, perturb_spec, load_geometry: bool)
 def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str | None = None,
         perturb_spec: str | None = None, controller: str = "hybrid", duration: float | None = None,
         seed: int = 0, out=None, dt: float = 1e-3, torque_limits: bool | None = None, viz=False,
-        plant: str = "pinocchio", unmodelled=None, substeps: int | None = None, log=print):
+        plant: str = "pinocchio", unmodelled=None, substeps: int | None = None, params=None, log=print):
     """Run one simulation; returns (SimResult, summary dict). Writes into ``out`` when given.
+
+    ``params``: keyword overrides of the controller, a dict or the path of a JSON file holding one (e.g.
+    ``params/<controller>.json`` of ``hybridctl tune``), on top of the preset's (a ``"seed"`` in it wins).
 
     ``plant`` names the simulator (:data:`hybridctl.plants.REGISTRY`), ``unmodelled`` the joint damping,
     armature and friction only the plant has (a dict or ``"damping=0.5,friction=1.0"``), ``substeps`` its
     integration steps per control period.
     """
+    from .controllers import load_params
     from .plots import plot_tracking
     from .presets import presets
     from .trajectories import check_limits
@@ -112,6 +116,8 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     if (robot is None) == (urdf is None):
         raise ParameterError("give exactly one of --robot NAME or --urdf PATH")
     seed_value(seed)
+    overrides = load_params(params)  # before simulating: a bad file is reported first
+    net_seed = overrides.pop("seed", seed)
     if out is not None:
         check_output_folder(out)  # before simulating: nothing is written for a bad --out
     preset = presets[robot] if robot else custom_preset(urdf)
@@ -125,7 +131,7 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
                             torque_limits=torque_limits, plant=plant, unmodelled=unmodelled, substeps=substeps)
     if not preset.paper:
         check_limits(exp.reference, nominal, exp.T)  # before simulating: which joint, when
-    ctrl = exp.controller(controller, seed=seed)
+    ctrl = exp.controller(controller, seed=net_seed, **overrides)
     live = None
     if viz:  # True, or a dict of viewer options {port, open, speed}; the dict receives "live"
         from .viz import LiveViz, Viewer
@@ -141,6 +147,7 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     wall = time.perf_counter() - t0
     summary = r.summary()
     summary.update({"robot": preset.name, "controller": controller, "seed": seed, "duration": exp.T, "plant": plant,
+                    "params": overrides or None,
                     "nominal_urdf": str(nominal.urdf_path), "actual_urdf": str(exp.actual.urdf_path),
                     "wall_time": wall, "effort_limit": [None if not np.isfinite(x) else float(x)
                                                         for x in nominal.effort_limit]})

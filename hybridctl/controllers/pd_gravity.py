@@ -134,4 +134,9 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, KP=None, KD=None, coupled: b
 #: The keywords that set what Kp, Kv would otherwise set (a preset's CTC gains are not passed with them).
 make.gain_keywords = ("KP", "KD")
 
-__all__ = ["PDGravity", "make"]
+
+#: The terms of its own that ``hybridctl tune`` searches: none (its K_P, K_D are matched to the CTC gains,
+#: which ``--tune-gains`` searches for every controller alike).
+SEARCH_SPACE: dict = {}
+
+__all__ = ["PDGravity", "make", "SEARCH_SPACE"]

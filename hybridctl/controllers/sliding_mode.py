@@ -178,4 +178,9 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, k_D=None, k=30.
 #: The keywords that set what Kp, Kv would otherwise set (a preset's CTC gains are not passed with them).
 make.gain_keywords = ("Lambda", "k_D")
 
-__all__ = ["SlidingMode", "factor_ctc_gains", "make"]
+
+#: The terms of its own that ``hybridctl tune`` searches: ``{keyword: (low, high, "log" | "linear")}``
+#: (the defaults k = 30 rad/s², Φ = 0.5 rad/s lie inside).
+SEARCH_SPACE = {"k": (1.0, 300.0, "log"), "phi": (0.02, 5.0, "log")}
+
+__all__ = ["SlidingMode", "factor_ctc_gains", "make", "SEARCH_SPACE"]

@@ -256,4 +256,9 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, KD=None, Gamma=
 #: The keywords that set what Kp, Kv would otherwise set (a preset's CTC gains are not passed with them).
 make.gain_keywords = ("Lambda", "KD")
 
-__all__ = ["SlotineLi", "slotine_li_regressor", "dynamic_parameters", "make"]
+
+#: The terms of its own that ``hybridctl tune`` searches: ``{keyword: (low, high, "log" | "linear")}``
+#: (the default Γ = 0.1 lies inside; Γ of a few units already overshoots at 1 ms, see the class docstring).
+SEARCH_SPACE = {"Gamma": (1e-4, 10.0, "log")}
+
+__all__ = ["SlotineLi", "slotine_li_regressor", "dynamic_parameters", "make", "SEARCH_SPACE"]

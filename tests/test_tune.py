@@ -1,0 +1,279 @@
+"""hybridctl tune: equal budgets, disjoint held-out plants, scores recomputed from the records, resume, edge
+flags, P memoised, and tuned parameters that load back into ``make`` and ``hybridctl run --params``."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+import hybridctl as hc
+from hybridctl import tune as tn
+from hybridctl.errors import CampaignError, ParameterError
+
+QUIET = {"log": lambda *a: None}
+SMALL = dict(robot="two_link", controllers=("smc", "slotine_li", "hybrid"), trials=3, train_plants=2, test_plants=2,
+             sampler_seeds=2, duration=0.2, seed=3, workers=1)
+
+
+@pytest.fixture(scope="module")
+def study(tmp_path_factory):
+    out = tmp_path_factory.mktemp("tune") / "a"
+    return out, tn.tune(out, **SMALL, **QUIET)
+
+
+def _records(out):
+    return [json.loads(line) for line in (out / "evaluations.jsonl").read_text().splitlines()]
+
+
+def _stable(results):
+    return {k: v for k, v in results.items() if k not in ("wall_time", "new_runs", "design_cache")}
+
+
+# -- search spaces ----------------------------------------------------------------------------------------
+@pytest.mark.parametrize("module, defaults", [
+    ("ctc", {"Kp": 100.0, "damping": 50.0 / (2 * 10.0)}),
+    ("sliding_mode", {"k": 30.0, "phi": 0.5}),
+    ("slotine_li", {"Gamma": 0.1}),
+    ("hybrid", {"model_error": 0.3, "R": 10.0}),
+    ("pd_gravity", {}),
+])
+def test_each_controller_declares_its_space_next_to_it_with_the_defaults_inside(module, defaults):
+    space = importlib.import_module(f"hybridctl.controllers.{module}").SEARCH_SPACE
+    assert set(space) == set(defaults)
+    for key, (lo, hi, scale) in space.items():
+        assert scale in ("log", "linear") and lo < hi
+        assert lo < defaults[key] < hi
+        assert tn.edge_flags({key: defaults[key]}, {key: (lo, hi, scale)}) == {}
+
+
+def test_search_space_with_and_without_gains():
+    assert set(tn.search_space("smc")) == {"k", "phi"}
+    assert set(tn.search_space("smc", tune_gains=True)) == {"Kp", "damping", "k", "phi"}
+    assert set(tn.search_space("ctc", tune_gains=True)) == {"Kp", "damping"}
+    with pytest.raises(ParameterError, match="--tune-gains"):
+        tn.search_space("ctc")
+    with pytest.raises(ParameterError, match="hybrid_paper"):
+        tn.search_space("hybrid_paper")
+
+
+def test_keywords_and_edge_flags():
+    kw = tn.keywords({"Kp": 400.0, "damping": 1.5, "k": 2.0})
+    assert kw == {"Kp": 400.0, "Kv": 2 * 1.5 * 20.0, "k": 2.0}
+    space = {"a": (1.0, 1000.0, "log"), "b": (0.0, 10.0, "linear")}
+    # log: 1.3 is log10(1.3)/3 = 3.8 % of the way, 800 is 96.8 %, 700 94.8 %; linear: 0.4 is 4 %, 9.7 97 %
+    assert tn.edge_flags({"a": 1.3, "b": 5.0}, space) == {"a": "low"}
+    assert tn.edge_flags({"a": 800.0, "b": 0.4}, space) == {"a": "high", "b": "low"}
+    assert tn.edge_flags({"a": 700.0, "b": 9.7}, space) == {"b": "high"}
+
+
+def test_score_penalises_chattering_above_the_cap_quadratically():
+    rec = {"status": "ok", "L2w": 0.01, "chattering": 50.0}
+    assert tn.score(rec, cap=10.0, factor=10.0) == 0.01  # under 10 × 10
+    assert tn.score({**rec, "chattering": 300.0}, cap=10.0, factor=10.0) == pytest.approx(0.01 * 9)
+    assert tn.score({**rec, "status": "diverged"}, 10.0, 10.0) == tn.PENALTY
+    assert tn.score({"status": "error"}, 10.0, 10.0) == tn.PENALTY
+
+
+# -- the machinery ----------------------------------------------------------------------------------------
+def test_equal_budget_for_every_controller(study):
+    out, res = study
+    recs = _records(out)
+    assert len({r["key"] for r in recs}) == len(recs)  # each run once
+    for c in SMALL["controllers"]:
+        trial = [r for r in recs if r["stage"] == "trial" and r["controller"] == c]
+        assert len(trial) == SMALL["trials"] * SMALL["train_plants"] * SMALL["sampler_seeds"]
+        assert res["trial_runs"][c] == len(trial)
+        for s in res["controllers"][c]["seeds"]:
+            assert s["trials"] == SMALL["trials"] and len(s["objectives"]) == SMALL["trials"]
+        points = {json.dumps(r["point"], sort_keys=True) for r in trial}
+        assert len(points) == SMALL["trials"] * SMALL["sampler_seeds"]  # the two sampler seeds search apart
+
+
+def test_held_out_plants_are_disjoint_from_the_training_plants(study):
+    out, res = study
+    p = res["plants"]
+    assert p["train"] == [0, 1] and p["test"] == [tn.TEST_OFFSET, tn.TEST_OFFSET + 1]
+    assert not set(p["train_perturb_seeds"]) & set(p["test_perturb_seeds"])
+    recs = _records(out)
+    assert {r["plant"] for r in recs if r["stage"] == "trial"} == set(p["train"])
+    assert {r["plant"] for r in recs if r["stage"] == "tuned"} == set(p["test"])
+
+
+def test_tuned_is_the_training_optimum_and_held_out_scores_recompute(study):
+    """From the records alone (numpy): each study's objectives, its best point, and the held-out statistics."""
+    out, res = study
+    recs = _records(out)
+    by = {r["key"]: r for r in recs}
+    cap = 10.0
+    train_caps = {r["plant"]: r["chattering"] for r in recs if r["stage"] == "default" and r["controller"] == "ctc"
+                  and r["split"] == "train"}
+    test_caps = {r["plant"]: r["chattering"] for r in recs if r["stage"] == "default" and r["controller"] == "ctc"
+                 and r["split"] == "test"}
+
+    def sc(r, caps):
+        if r["status"] != "ok":
+            return tn.PENALTY
+        return min(tn.PENALTY, r["L2w"] * max(1.0, r["chattering"] / (cap * caps[r["plant"]])) ** 2)
+
+    for c, cr in res["controllers"].items():
+        for s in cr["seeds"]:
+            trial = [r for r in recs if r["stage"] == "trial" and r["controller"] == c
+                     and r["sampler_seed"] == s["sampler_seed"]]
+            obj = {t: float(np.median([sc(r, train_caps) for r in trial if r["trial"] == t]))
+                   for t in range(SMALL["trials"])}
+            assert [obj[t] for t in range(SMALL["trials"])] == pytest.approx(s["objectives"])
+            assert s["train_objective"] == pytest.approx(min(obj.values()))
+            assert s["best_trial"] == min(obj, key=lambda t: (obj[t], t))
+            assert s["edge"] == tn.edge_flags(s["point"], {k: tuple(v) for k, v in cr["space"].items()})
+            test = [by[tn._key("tuned", c, s["sampler_seed"], None, "test", j)] for j in res["plants"]["test"]]
+            ok = [r for r in test if r["status"] == "ok"]
+            if ok:
+                assert s["test"]["L2w_median"] == pytest.approx(np.median([max(r["L2"]) for r in ok]))
+                assert s["test"]["L2w_worst"] == pytest.approx(max(max(r["L2"]) for r in ok))
+            over = sum(r["status"] != "ok" or r["chattering"] > cap * test_caps[r["plant"]] for r in test)
+            assert s["test"]["over_cap"] == over / len(test)
+        best = min(cr["seeds"], key=lambda s: (s["train_objective"], s["sampler_seed"]))
+        assert cr["tuned"]["sampler_seed"] == best["sampler_seed"]
+        lo, hi = cr["spread"]["test_score_median"]
+        assert lo == min(s["test"]["score_median"] for s in cr["seeds"])
+        assert hi == max(s["test"]["score_median"] for s in cr["seeds"])
+
+
+def test_a_record_reruns_alone_to_the_same_numbers(study):
+    out, res = study
+    rec = next(r for r in _records(out) if r["stage"] == "tuned" and r["controller"] == "hybrid")
+    scen = hc.scenarios.get("two_link/default")
+    again = tn.evaluate({"key": rec["key"], "scenario": scen.name, "controller": "hybrid", "point": rec["point"],
+                         "sample": scen.sample(rec["plant"], SMALL["seed"]), "duration": 0.2, "dt": 1e-3})
+    assert again["L2"] == rec["L2"] and again["chattering"] == rec["chattering"]
+
+
+def test_outputs_written(study):
+    out, res = study
+    for f in ("results.json", "table.md", "tradeoff.png", "tune.json"):
+        assert (out / f).stat().st_size > 0
+    assert json.loads((out / "tune.json").read_text())["status"] == "complete"
+    table = (out / "table.md").read_text()
+    for c in ("`ctc` (reference)", "`smc` | tuned", "`slotine_li` | default", "`hybrid` | tuned"):
+        assert c in table
+
+
+def test_tuned_parameters_load_back_into_make_and_run(study, tmp_path):
+    """params/<c>.json: make(name, robot, params=file) is the tuned controller; run --params runs it."""
+    from hybridctl.cli import main
+    from hybridctl.runner import run
+
+    out, res = study
+    exp = hc.presets["two_link"].experiment(T=0.2)
+    for c, cr in res["controllers"].items():
+        path = out / "params" / f"{c}.json"
+        assert cr["params_file"] == str(path)
+        a = hc.controllers.make(c, exp.nominal, params=str(path))
+        b = exp.controller(c, **cr["tuned"]["keywords"])
+        assert a.describe() == b.describe()
+        direct = exp.run(b).l2()
+        r, summary = run(robot="two_link", controller=c, duration=0.2, params=str(path), log=lambda *a: None)
+        assert summary["L2"] == direct.tolist()
+        assert summary["params"] == json.loads(path.read_text())
+    code = main(["run", "--robot", "two_link", "--controller", "smc", "--duration", "0.05", "--params",
+                 str(out / "params" / "smc.json"), "--out", str(tmp_path / "run")])
+    assert code == 0 and (tmp_path / "run" / "summary.json").is_file()
+
+
+def test_run_params_bad_file_is_one_clear_error(tmp_path, capsys):
+    from hybridctl.cli import main
+
+    bad = tmp_path / "p.json"
+    bad.write_text('{"k": 5, "nonsense": 1}')
+    assert main(["run", "--robot", "two_link", "--controller", "smc", "--duration", "0.05", "--params", str(bad)]) == 2
+    err = capsys.readouterr().err
+    assert "nonsense" in err and len(err.strip().splitlines()) == 1
+    assert main(["run", "--robot", "two_link", "--duration", "0.05", "--params", str(tmp_path / "none.json")]) == 2
+    assert "cannot read" in capsys.readouterr().err
+
+
+def test_resume_after_a_cut_gives_the_uninterrupted_result(study, tmp_path):
+    """Half the records kept and a cut line after them: --resume replays the studies and runs only the rest."""
+    out, res = study
+    copy = tmp_path / "b"
+    shutil.copytree(out, copy)
+    lines = (copy / "evaluations.jsonl").read_text().splitlines(keepends=True)
+    half = len(lines) // 2
+    (copy / "evaluations.jsonl").write_text("".join(lines[:half]) + lines[half][: len(lines[half]) // 2])
+    for f in ("results.json", "table.md", "tradeoff.png"):
+        (copy / f).unlink()
+    meta = json.loads((copy / "tune.json").read_text())
+    (copy / "tune.json").write_text(json.dumps({**meta, "status": "incomplete"}))
+    with pytest.raises(CampaignError, match="--resume"):
+        tn.tune(copy, **SMALL, **QUIET)
+    again = tn.tune(copy, **SMALL, resume=True, **QUIET)
+    assert again["new_runs"] == len(lines) - half
+    assert len(_records(copy)) == len(lines)
+    assert json.dumps(_stable(again["controllers"]), sort_keys=True).replace(str(copy), "") == json.dumps(
+        _stable(res["controllers"]), sort_keys=True).replace(str(out), "")
+    with pytest.raises(CampaignError, match="different tuning study"):
+        tn.tune(copy, **{**SMALL, "trials": 4}, resume=True, **QUIET)
+
+
+def test_tune_gains_tunes_every_controller_alike(tmp_path):
+    res = tn.tune(tmp_path / "g", **{**SMALL, "controllers": ("ctc", "smc"), "trials": 2, "train_plants": 1,
+                                     "test_plants": 1, "sampler_seeds": 1}, tune_gains=True, **QUIET)
+    for c in ("ctc", "smc"):
+        kw = res["controllers"][c]["tuned"]["keywords"]
+        point = res["controllers"][c]["tuned"]["point"]
+        assert {"Kp", "Kv"} <= set(kw) and kw["Kv"] == pytest.approx(2 * point["damping"] * math.sqrt(point["Kp"]))
+        assert res["trial_runs"][c] == 2
+    assert set(res["controllers"]["smc"]["space"]) == {"Kp", "damping", "k", "phi"}
+
+
+def test_design_of_P_is_memoised_by_its_inputs():
+    """The memo returns the very design the solver gives for those inputs, and only designs anew for new inputs."""
+    exp = hc.presets["two_link"].experiment()
+    plain = exp.controller("hybrid", R=20.0)
+    before = dict(tn.DESIGN_STATS)
+    with tn.design_cache():
+        a = exp.controller("hybrid", R=20.0)
+        b = exp.controller("hybrid", R=20.0)
+        c = exp.controller("hybrid", R=30.0)
+    assert tn.DESIGN_STATS["misses"] - before["misses"] == 2 and tn.DESIGN_STATS["hits"] - before["hits"] == 1
+    assert a.design is b.design and c.design is not a.design
+    np.testing.assert_array_equal(a.P, plain.P)
+    assert not np.array_equal(c.P, a.P)
+    assert not getattr(hc.design.design_hinf, "memoised", False)  # restored after the block
+
+
+def test_bad_settings_refused_before_anything_is_written(tmp_path):
+    with pytest.raises(ParameterError, match="trials"):
+        tn.tune(tmp_path / "x", **{**SMALL, "trials": 0}, **QUIET)
+    with pytest.raises(ParameterError, match="hybrid_paper"):
+        tn.tune(tmp_path / "x", **{**SMALL, "controllers": ("hybrid_paper",)}, **QUIET)
+    with pytest.raises(ParameterError, match="is for preset"):
+        tn.tune(tmp_path / "x", **SMALL, scenario="panda/default", **QUIET)
+    assert not (tmp_path / "x").exists()
+
+
+def test_without_optuna_one_line_naming_the_extra(tmp_path):
+    code = ("import sys; sys.modules['optuna'] = None\n"
+            "from hybridctl.cli import main\n"
+            f"sys.exit(main(['tune', '--robot', 'two_link', '--out', {str(tmp_path / 'o')!r}]))")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and "hybridctl[tune]" in lines[0] and lines[0].startswith("hybridctl tune: error:")
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_process_pool_gives_the_same_study(tmp_path):
+    """Two local workers finish runs in another order; each study is told in trial order, so nothing changes."""
+    kw = {**SMALL, "controllers": ("smc", "hybrid"), "trials": 2, "sampler_seeds": 1}
+    a = tn.tune(tmp_path / "one", **kw, **QUIET)
+    b = tn.tune(tmp_path / "two", **{**kw, "workers": 2}, **QUIET)
+    strip = json.dumps(_stable(a["controllers"]), sort_keys=True).replace(str(tmp_path / "one"), "")
+    assert strip == json.dumps(_stable(b["controllers"]), sort_keys=True).replace(str(tmp_path / "two"), "")

@@ -141,6 +141,6 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, **unknown) -> ComputedTorque
 #: What ``hybridctl tune --tune-gains`` searches for every controller (the feedback gains, shared by all):
 #: ``{name: (low, high, "log" | "linear")}``. Kv is searched as the damping ratio ``damping`` = Kv / (2 √Kp) ≥ 1
 #: (real roots, which smc and slotine_li need); the tuner writes Kv = 2 damping √Kp. The default (100, 50) is 2.5.
-SEARCH_SPACE = {"Kp": (10.0, 3000.0, "log"), "damping": (1.0, 5.0, "log")}
+SEARCH_SPACE = {"Kp": (10.0, 30000.0, "log"), "damping": (1.0, 5.0, "log")}
 
 __all__ = ["ComputedTorque", "error_matrices", "check_gains", "ctc_roots", "make", "SEARCH_SPACE"]

@@ -690,7 +690,7 @@ make_ctc_nn, make_ctc_hinf, make_ctc_vsc = (_ablation(k, v) for k, v in ABLATION
 #: The terms of its own that ``hybridctl tune`` searches: ``{keyword: (low, high, "log" | "linear")}``.
 #: ``model_error`` scales the projection bounds (hence u_w) and κ of (22); R weights the H∞ term u_h of (21)
 #: and enters (17), so a new R is a new design of P. The defaults (presets' 0.3 … 1.0, R = 10) lie inside.
-SEARCH_SPACE = {"model_error": (0.01, 3.0, "log"), "R": (0.5, 200.0, "log")}
+SEARCH_SPACE = {"model_error": (0.01, 10.0, "log"), "R": (0.01, 200.0, "log")}
 
 __all__ = ["HybridController", "HybridConfig", "designed_config", "paper_config", "PAPER", "PAPER_P", "TERMS",
            "FIELDS", "PaperPWarning", "network_input", "nominal_torque_scale", "input_normalisation", "ABLATIONS",

@@ -181,6 +181,6 @@ make.gain_keywords = ("Lambda", "k_D")
 
 #: The terms of its own that ``hybridctl tune`` searches: ``{keyword: (low, high, "log" | "linear")}``
 #: (the defaults k = 30 rad/s², Φ = 0.5 rad/s lie inside).
-SEARCH_SPACE = {"k": (1.0, 300.0, "log"), "phi": (0.02, 5.0, "log")}
+SEARCH_SPACE = {"k": (1.0, 3000.0, "log"), "phi": (0.005, 5.0, "log")}
 
 __all__ = ["SlidingMode", "factor_ctc_gains", "make", "SEARCH_SPACE"]

@@ -258,7 +258,8 @@ make.gain_keywords = ("Lambda", "KD")
 
 
 #: The terms of its own that ``hybridctl tune`` searches: ``{keyword: (low, high, "log" | "linear")}``
-#: (the default Γ = 0.1 lies inside; Γ of a few units already overshoots at 1 ms, see the class docstring).
-SEARCH_SPACE = {"Gamma": (1e-4, 10.0, "log")}
+#: (the default Γ = 0.1 lies inside; on the two-link arm Γ of a few units already overshoots at 1 ms, see the
+#: class docstring, but a heavier arm takes far more).
+SEARCH_SPACE = {"Gamma": (1e-4, 1000.0, "log")}
 
 __all__ = ["SlotineLi", "slotine_li_regressor", "dynamic_parameters", "make", "SEARCH_SPACE"]

@@ -277,3 +277,39 @@ def test_a_process_pool_gives_the_same_study(tmp_path):
     b = tn.tune(tmp_path / "two", **{**kw, "workers": 2}, **QUIET)
     strip = json.dumps(_stable(a["controllers"]), sort_keys=True).replace(str(tmp_path / "one"), "")
     assert strip == json.dumps(_stable(b["controllers"]), sort_keys=True).replace(str(tmp_path / "two"), "")
+
+
+def test_ctrl_c_stops_a_real_tune_which_then_resumes_to_the_same_result(study, tmp_path):
+    """SIGINT to `hybridctl tune` mid-study: exit 130 naming the command that resumes; resuming completes it."""
+    import os
+    import signal
+    import time
+    from pathlib import Path
+
+    out = tmp_path / "i"
+    args = ["--robot", "two_link", "--controllers", "smc,slotine_li,hybrid", "--trials", "3", "--train-plants", "2",
+            "--test-plants", "2", "--sampler-seeds", "2", "--duration", "0.2", "--seed", "3", "--workers", "1"]
+    repo = Path(__file__).resolve().parents[1]
+    p = subprocess.Popen([sys.executable, "-m", "hybridctl.cli", "tune", *args, "--out", str(out)], cwd=repo,
+                         env={**os.environ, "PYTHONUNBUFFERED": "1"}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                         text=True, preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    jsonl = out / "evaluations.jsonl"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (jsonl.is_file() and len(jsonl.read_bytes().splitlines()) >= 20):
+        time.sleep(0.05)
+    p.send_signal(signal.SIGINT)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 130, err
+    assert "--resume" in err and "hybridctl tune --robot two_link" in err
+    assert json.loads((out / "tune.json").read_text())["status"] == "incomplete"
+    import shlex
+
+    from hybridctl.cli import build_parser
+
+    command = shlex.split(err.split("continue with: ", 1)[1].strip())
+    parsed = build_parser().parse_args(command[1:])
+    assert parsed.resume and parsed.trials == 3 and parsed.sampler_seeds == 2 and parsed.out == str(out)
+    again = tn.tune(out, **SMALL, resume=True, **QUIET)
+    assert again["new_runs"] < len(_records(study[0]))
+    assert json.dumps(again["controllers"], sort_keys=True).replace(str(out), "") == json.dumps(
+        study[1]["controllers"], sort_keys=True).replace(str(study[0]), "")

@@ -689,8 +689,10 @@ make_ctc_nn, make_ctc_hinf, make_ctc_vsc = (_ablation(k, v) for k, v in ABLATION
 
 #: The terms of its own that ``hybridctl tune`` searches: ``{keyword: (low, high, "log" | "linear")}``.
 #: ``model_error`` scales the projection bounds (hence u_w) and κ of (22); R weights the H∞ term u_h of (21)
-#: and enters (17), so a new R is a new design of P. The defaults (presets' 0.3 … 1.0, R = 10) lie inside.
-SEARCH_SPACE = {"model_error": (0.01, 10.0, "log"), "R": (0.01, 200.0, "log")}
+#: and enters (17), so a new R is a new design of P. R starts at 0.25: with γ = 0.4 and the designed E_b, the
+#: surface objective needs C ⪰ 0, i.e. 9.25 R² − 2 R + 0.01 ≥ 0, false for 0.0051 < R < 0.211 (no P at all).
+#: The defaults (presets' 0.3 … 1.0, R = 10) lie inside.
+SEARCH_SPACE = {"model_error": (0.01, 10.0, "log"), "R": (0.25, 200.0, "log")}
 
 __all__ = ["HybridController", "HybridConfig", "designed_config", "paper_config", "PAPER", "PAPER_P", "TERMS",
            "FIELDS", "PaperPWarning", "network_input", "nominal_torque_scale", "input_normalisation", "ABLATIONS",

@@ -701,6 +701,8 @@ def summarize(run: _Run, studies) -> dict:
     out["penalty"] = PENALTY
     out["errors"] = sum(r.get("status") == "error" for r in run.records.values())
     out["trial_runs"] = {c: sum(r["controller"] == c for r in trial_recs) for c in cfg["controllers"]}
+    out["trial_errors"] = {c: sum(r["controller"] == c and r.get("status") == "error" for r in trial_recs)
+                           for c in cfg["controllers"]}
     return out
 
 
@@ -716,24 +718,26 @@ def table_md(results: dict) -> str:
              "", f"Each controller: {cfg['sampler_seeds']} TPE studies × {cfg['trials']} trials on "
              f"{cfg['train_plants']} training plants, its own terms{gains}; scored on {cfg['test_plants']} held-out "
              f"plants. L2w = worst joint's L2 [rad]; chattering = mean |Δτ|/dt [N·m/s]; over cap = fraction of "
-             f"held-out plants above {cfg['cap']:g}× the default CTC's chattering (or failed).", "",
+             f"held-out plants above {cfg['cap']:g}× the default CTC's chattering (or failed); failed trial runs = "
+             f"training runs that could not be built or failed (e.g. no P for (17)), scored {PENALTY:g} rad.", "",
              "| controller | parameters | train objective | held-out L2w median | L2w worst | chattering median "
-             "| over cap | diverged | at range edge | seeds' held-out median score |",
-             "|---|---|---|---|---|---|---|---|---|---|"]
+             "| over cap | diverged | at range edge | seeds' held-out median score | failed trial runs |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     ctc = results["ctc_default"]
     lines.append(f"| `ctc` (reference) | default | — | {_fmt(ctc['L2w_median'])} | {_fmt(ctc['L2w_worst'])} | "
-                 f"{_fmt(ctc['chattering_median'], '.4g')} | {ctc['over_cap']:.0%} | {ctc['diverged']} | — | — |")
+                 f"{_fmt(ctc['chattering_median'], '.4g')} | {ctc['over_cap']:.0%} | {ctc['diverged']} | — | — | — |")
     for c, r in results["controllers"].items():
         d, t = r["default"], r["tuned"]
         lines.append(f"| `{c}` | default | {_fmt(d['train_objective'])} | {_fmt(d['test']['L2w_median'])} | "
                      f"{_fmt(d['test']['L2w_worst'])} | {_fmt(d['test']['chattering_median'], '.4g')} | "
-                     f"{d['test']['over_cap']:.0%} | {d['test']['diverged']} | — | — |")
+                     f"{d['test']['over_cap']:.0%} | {d['test']['diverged']} | — | — | — |")
         params = ", ".join(f"{k}={v:.3g}" for k, v in t["keywords"].items())
         edge = ", ".join(f"{k} ({v})" for k, v in t["edge"].items()) or "none"
         lo, hi = r["spread"]["test_score_median"]
         lines.append(f"| `{c}` | tuned: {params} | {_fmt(t['train_objective'])} | {_fmt(t['test']['L2w_median'])} | "
                      f"{_fmt(t['test']['L2w_worst'])} | {_fmt(t['test']['chattering_median'], '.4g')} | "
-                     f"{t['test']['over_cap']:.0%} | {t['test']['diverged']} | {edge} | {_fmt(lo)} – {_fmt(hi)} |")
+                     f"{t['test']['over_cap']:.0%} | {t['test']['diverged']} | {edge} | {_fmt(lo)} – {_fmt(hi)} | "
+                     f"{results['trial_errors'][c]} of {results['trial_runs'][c]} |")
     dc = results.get("design_cache", {})
     if dc.get("misses") is not None:
         lines += ["", f"Design of P (17): {dc['misses']} designs ({dc['seconds']:.1f} s) for "

@@ -313,3 +313,26 @@ def test_ctrl_c_stops_a_real_tune_which_then_resumes_to_the_same_result(study, t
     assert again["new_runs"] < len(_records(study[0]))
     assert json.dumps(again["controllers"], sort_keys=True).replace(str(out), "") == json.dumps(
         study[1]["controllers"], sort_keys=True).replace(str(study[0]), "")
+
+
+@pytest.mark.parametrize("name", ["ctc", "pd", "smc", "slotine_li", "hybrid"])
+def test_every_corner_of_a_declared_space_builds(name):
+    """No point of a declared range is refused by its controller (the hybrid's R stays where (17) has a P); with
+    the gains searched too, only the hybrid refuses points: gains for which (17) has no P at γ = 0.4."""
+    import itertools
+
+    exp = hc.presets["panda"].experiment(T=0.01)
+    for gains in (False, True):
+        if name in ("ctc", "pd") and not gains:
+            continue
+        space = tn.search_space(name, tune_gains=gains)
+        refused = 0
+        for corner in itertools.product(*[(lo, hi) for lo, hi, _ in space.values()]):
+            try:
+                ctrl = exp.controller(name, **tn.keywords(dict(zip(space, corner))))
+            except hc.InfeasibleDesign:
+                assert name == "hybrid" and gains
+                refused += 1
+                continue
+            assert ctrl.name == name
+        assert refused < 2 ** len(space) // 2

@@ -90,8 +90,8 @@ class Preset:
     velocity_margin: float = 0.5
     Kp: float = 100.0
     Kv: float = 50.0
-    model_error: float = 0.3
-    switch: str = "sat"
+    model_error: float | None = None
+    switch: str | None = None
     disturbance_fraction: float = 0.05
     terms: tuple[str, ...] = ("nn", "hinf", "vsc")
     torque_limits: bool = True
@@ -208,7 +208,8 @@ class Preset:
         from .controllers import ABLATIONS, NAMES
 
         gains = {"Kp": self.Kp, "Kv": self.Kv}
-        hybrid = {**gains, "model_error": self.model_error, "switch": self.switch}
+        hybrid = dict(gains)
+        hybrid.update({k: v for k, v in (("model_error", self.model_error), ("switch", self.switch)) if v is not None})
         if not self.paper and torque_scale is not None:
             hybrid["torque_scale"] = torque_scale
         out = {name: dict(gains) for name in NAMES}
@@ -272,7 +273,6 @@ def _nominal(preset: Preset, load_geometry: bool):
 _PRESETS = {
     "two_link": Preset(
         name="two_link", robot="two_link", ee_frame="tool", paper=True, torque_limits=False, gravity=9.8,
-        model_error=1.0, switch="sign",
         notes="The paper's arm (Sect. 4): actual = 2x mass, 1.2x length; its references, tau_d and q0."),
     "ur5": Preset(
         name="ur5", robot="ur5", ee_frame="tool0", rated_payload=5.0,
@@ -294,12 +294,10 @@ _PRESETS = {
         notes="Unitree Z1, gripper locked: rated payload 2 kg (Z1 Air datasheet, conservative)."),
     "kinova": Preset(
         name="kinova", robot="kinova", ee_frame="j2s6s200_link_6", rated_payload=2.6, velocity_margin=0.6,
-        terms=("nn", "hinf"),
         notes="Kinova Jaco 2 (j2s6s200): continuous joints (nq = 9, nv = 6), rated payload 2.6 kg. Its wrist "
               "inertia is strongly coupled (the correlation of M0⁻¹ between joints 4 and 6 is 0.6–0.87 over "
-              "joint 5's range), so Theorem 1's premise sgn(B0ᵀPx) = sgn(BᵀPx) fails and the per-joint "
-              "switching terms push joints 4 and 6 the wrong way (L2 0.19 / 0.29 rad vs CTC's 0.03 / 0.12). "
-              "The preset runs CTC + NN + H∞ without the VSC terms."),
+              "joint 5's range); the designed boundary layer is sized on the coupled M0⁻¹ (period-limited), "
+              "so the switching terms stay on."),
 }
 
 

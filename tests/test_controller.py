@@ -11,6 +11,7 @@ import pytest
 import hybridctl as hc
 from hybridctl.controllers.hybrid import PAPER_P, HybridController, PaperPWarning
 from hybridctl.design import lmi_residual
+from hybridctl.metrics import chattering
 
 
 @pytest.fixture(scope="module")
@@ -53,12 +54,14 @@ def test_terms_match_hand_computation(robot, two_link, panda):
     net = ctrl.network
     z = net.V @ ((x_e - net.input_center) / net.input_scale) + net.theta
     phi = (1 - np.exp(-z)) / (1 + np.exp(-z))
+    assert ctrl.switch_kind == "sat"  # the default: a boundary layer of width ε per joint
+    sw = np.clip(s / ctrl.epsilon, -1.0, 1.0)
     expected = {
         "tau0": tau0,
         "u_n": W.T @ phi,
         "u_h": -M0 @ np.linalg.solve(ctrl.R, s),
-        "u_s": -ctrl.kappa(x) * np.sign(s),
-        "u_w": -2 * np.sqrt(ctrl.M_W + ctrl.delta) * np.linalg.norm(phi) * np.sign(s),
+        "u_s": -ctrl.kappa(x) * sw,
+        "u_w": -2 * np.sqrt(ctrl.M_W + ctrl.delta) * np.linalg.norm(phi) * sw,
     }
     for k, val in expected.items():
         np.testing.assert_allclose(parts[k], val, rtol=1e-10, atol=1e-9, err_msg=k)
@@ -119,16 +122,20 @@ def test_designed_P_satisfies_17(two_link, panda):
 def test_designed_beats_ctc_on_paper_case(two_link, paper_case):
     """On the paper's case, the designed HybridController has lower L2 (Eq. 35) than CTC on both joints.
 
-    Measured (T = 10 s, seed 0): CTC [0.2437, 0.3909] rad, designed [0.1943, 0.3889] rad: ratios
-    0.797 and 0.9948. The floor (CTC on the exact
-    model) is [0.1915, 0.3726]: the initial-error transient dominates L2, so at most 4.7 % is left to
-    gain on joint 2 (DESIGN.md §2.9); the margin there is real but thin.
+    Measured (T = 10 s, seed 0): CTC [0.2437, 0.3909] rad, designed [0.1940, 0.3899] rad: ratios
+    0.7962 and 0.9975, at 1.15x CTC's chattering (mean |Δτ|/dt summed over joints). Before the
+    period-limited boundary layer became the default, the designed configuration switched with sgn:
+    [0.1943, 0.3889] rad (0.797 / 0.9948) at 659x CTC's chattering. The floor (CTC on the exact model)
+    is [0.1915, 0.3726]: the initial-error transient dominates L2, so at most 4.7 % is left to gain on
+    joint 2 (DESIGN.md §2.9); the margin there is real but thin.
     """
     actual, ref, dist = paper_case
     ctc = hc.simulate(actual, hc.ComputedTorque(two_link), ref, T=10.0, q0=[2.0, 2.0], disturbance=dist)
     hyb = hc.simulate(actual, HybridController(two_link), ref, T=10.0, q0=[2.0, 2.0], disturbance=dist)
     ratio = hyb.l2() / ctc.l2()
-    assert ratio[0] < 0.82 and ratio[1] < 0.997, ratio
+    assert ratio[0] < 0.82 and ratio[1] < 0.999, ratio
+    chat = chattering(hyb.tau, 1e-3).sum() / chattering(ctc.tau, 1e-3).sum()
+    assert chat <= 3.0, chat
 
 
 def test_paper_configuration_runs_and_is_recorded(two_link, paper_case):

@@ -15,12 +15,12 @@ from hybridctl.presets import presets
 from hybridctl.runner import parse_perturb, run
 
 #: hybrid L2 / CTC L2, worst joint, measured on each preset's default run (3 s; two_link: the paper's
-#: 10 s case from q0 = [2, 2]). Asserted with a margin of 10 % of the gap to 1.
-# Measured worst-joint hybrid/CTC L2 ratios of the default runs (3 s; two_link 10 s). talos_arm was 0.212 before
-# the SRDF rotor armature was applied (joint 5: 0.0062 -> 0.1062 kg·m²): with it CTC itself tracks far better
-# (joint 2 L2 0.20 -> 0.011 rad), so the hybrid has less to win; 0.395 is the re-measured value.
-MEASURED_WORST_RATIO = {"kinova": 0.353, "panda": 0.897, "talos_arm": 0.395, "two_link": 0.995, "ur5": 0.295,
-                        "xarm7": 0.192, "z1": 0.358}
+#: 10 s case from q0 = [2, 2]). Asserted with a margin of 10 % of the gap to 1. Re-measured with the
+#: period-limited boundary layer, the critically damped learning rate and model_error = 1 (issue 15); before:
+#: kinova 0.353 (without the VSC terms), panda 0.897, talos_arm 0.395, two_link 0.995 (sgn), ur5 0.295,
+#: xarm7 0.192, z1 0.358, with the hybrid chattering up to 1575x CTC's.
+MEASURED_WORST_RATIO = {"kinova": 0.0789, "panda": 0.3913, "talos_arm": 0.0075, "two_link": 0.9975, "ur5": 0.0505,
+                        "xarm7": 0.066, "z1": 0.018}
 
 
 def test_registry_lists_required_presets():

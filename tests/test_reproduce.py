@@ -48,11 +48,14 @@ def test_ctc_is_bit_for_bit_repeatable():
 
 
 def test_designed_beats_ctc_paper_is_reported():
-    """Case 2b beats CTC on both joints (measured ratios 0.797 / 0.9948 at T = 10 s); Case 2 is only recorded."""
+    """Case 2b beats CTC on both joints (measured ratios 0.7962 / 0.9975 at T = 10 s, at 1.15x CTC's chattering;
+    0.797 / 0.9948 at 659x before the boundary layer was the default); Case 2 is only recorded."""
     ctc, _ = run_case("ctc", 10.0)
     designed, _ = run_case("hybrid_designed", 10.0)
     ratio = designed.l2() / ctc.l2()
-    assert ratio[0] < 0.82 and ratio[1] < 0.997, ratio
+    assert ratio[0] < 0.82 and ratio[1] < 0.999, ratio
+    chat = np.abs(np.diff(designed.tau, axis=0)).mean(0).sum() / np.abs(np.diff(ctc.tau, axis=0)).mean(0).sum()
+    assert chat <= 3.0, chat
     paper, _ = run_case("hybrid_paper", 10.0)
     assert np.all(np.isfinite(paper.l2()))  # reported as it comes out (it is worse than CTC)
 

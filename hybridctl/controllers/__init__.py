@@ -77,7 +77,8 @@ def _from_preset(name: str, preset, robot, kw: dict) -> dict:
     if name != "hybrid_paper" and not set(kw) & {"Kp", "Kv", *getattr(factory, "gain_keywords", ())}:
         out.update(Kp=preset.Kp, Kv=preset.Kv)
     if name == "hybrid" or name in ABLATIONS:
-        out.update(model_error=preset.model_error, switch=preset.switch)
+        out.update({k: v for k, v in (("model_error", preset.model_error), ("switch", preset.switch))
+                    if v is not None})
         if name == "hybrid":
             out["terms"] = preset.terms
         if not preset.paper:

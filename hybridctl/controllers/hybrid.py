@@ -39,6 +39,7 @@ from ..errors import ParameterError, ShapeError
 from ..models import as_robot_model
 from ..protocol import ControllerBase
 from . import robust
+from . import sizing as _sizing
 from ._common import CTC_KP, CTC_KV, check_keywords, model_description, positive_gain
 from .ctc import ComputedTorque, check_gains, ctc_roots, error_matrices
 from .network import Network, ProjectionLaw
@@ -57,6 +58,9 @@ PAPER = dict(Kp=100.0, Kv=50.0, Q=20.0, R=10.0, gamma=0.4, xi=1.0, mu=1.0, zeta=
              D=[0, 0, 5, 5], Ea=[0, 0, 10, 10], Eb=[1, 1], hidden=12, eta=0.2, M_W=1000.0, delta=10.0)
 
 TERMS = ("nn", "hinf", "vsc")
+
+#: The relative model error the default configuration is sized for (see designed_config).
+MODEL_ERROR = 1.0
 
 
 class PaperPWarning(UserWarning):
@@ -121,7 +125,7 @@ _LMI_FIELDS = ("Kp", "Kv", "P", "Q", "R", "D", "Ea", "Eb", "gamma", "xi", "mu", 
 #: What designed_config starts from: None = "apply the rule".
 _INPUTS = dict(P=None, Q=None, R=None, gamma=None, xi=1.0, mu=1.0, zeta=1.0, D=None, Ea=None, Eb=None,
                objective="surface", hidden=None, eta=None, M_W=None, delta=None, seed=0, kappa=None, w_bar=None,
-               switch="sign", epsilon=None, model_error=1.0, dt=1e-3, terms=TERMS, input_scale=None,
+               switch="sat", epsilon=None, model_error=MODEL_ERROR, dt=1e-3, terms=TERMS, input_scale=None,
                input_center=None, weight_scale=None)
 
 
@@ -135,14 +139,11 @@ def _terms(terms) -> tuple:
     return tuple(t for t in TERMS if t in terms)
 
 
-def _checked_torque_scale(robot, torque_scale, a_scale) -> np.ndarray:
+def _checked_torque_scale(robot, torque_scale) -> np.ndarray:
     n = robot.nv
-    if torque_scale is None:
-        T = nominal_torque_scale(robot, a_scale)
-    else:
-        T = np.asarray(torque_scale, dtype=float)
-        if T.shape != (n,) or not np.all(np.isfinite(T)) or np.any(T < 0) or not np.any(T > 0):
-            raise ShapeError(f"torque_scale must be {n} finite values >= 0 (not all 0) [N·m], got {T.tolist()}")
+    T = np.asarray(torque_scale, dtype=float)
+    if T.shape != (n,) or not np.all(np.isfinite(T)) or np.any(T < 0) or not np.any(T > 0):
+        raise ShapeError(f"torque_scale must be {n} finite values >= 0 (not all 0) [N·m], got {T.tolist()}")
     return np.maximum(T, 0.02 * float(np.max(T)))
 
 
@@ -177,30 +178,41 @@ def _network(robot, c: dict, center, scale, weight_scale) -> Network:
                    input_scale=scale, input_center=center, weight_scale=weight_scale)
 
 
-def _eta_integral_rule(robot, Kp, Kv, S, phi_rms: float) -> np.ndarray:
-    """η_j such that joint j's first-order integral action k_I = |λ_slow| Kp_j (see designed_config)."""
-    n = robot.nv
-    kp = np.diag(Kp)
-    lam_slow = ctc_roots(kp, np.diag(Kv))[1].real  # |slow root| of s² + kv s + kp (Kv/2 if complex)
-    S_e = np.abs(np.diag(S[:, :n]))
-    # a P whose error block vanishes (e.g. P = I, s = ė): use the velocity block's equivalent weight
-    S_e = np.where(S_e > 0, S_e, lam_slow * np.abs(np.diag(S[:, n:])))
-    if not np.all(S_e > 0):
-        raise ParameterError("cannot size eta: B0ᵀP has a zero diagonal; give eta explicitly")
-    m = robot.model
-    M = pin.crba(m, m.createData(), robot.q_home)
-    m_j = np.maximum(np.diag(M), 1e-6 * float(np.max(np.diag(M))))
-    return lam_slow * kp * m_j / (phi_rms**2 * S_e)
+def _operating_phi(network: Network, robot, reference) -> float:
+    """RMS ‖φ‖ where the arm works: along the reference, or at the home posture at rest."""
+    if reference is not None:
+        xs = [np.concatenate((q, v, v, a)) for q, v, a in _sizing.reference_states(reference)]
+    else:
+        xs = [np.concatenate((robot.q_home, np.zeros(3 * robot.nv)))]
+    return float(np.sqrt(np.mean([np.sum(network.hidden(x) ** 2) for x in xs])))
 
 
-def _default_epsilon(robot, S, kappa, w_bar, phi_rms: float, dt: float) -> np.ndarray:
-    """Boundary-layer width per joint (see the ``switch`` parameter of HybridController), shape (n,)."""
+def _surface_rates(Kp, Kv, S, n: int):
+    """(|λ_fast|, |λ_slow|, S_v) per joint: the CTC roots and the velocity weight (B0ᵀP)_vv,jj of s."""
+    lam_fast, lam_slow = (r.real for r in ctc_roots(np.diag(Kp), np.diag(Kv)))
+    S_v = np.abs(np.diag(S[:, n:]))
+    if not np.all(S_v > 0):
+        raise ParameterError("cannot size eta and epsilon: B0ᵀP has a zero velocity diagonal; give them explicitly")
+    return lam_fast, lam_slow, S_v
+
+
+def _layer(robot, qs, S, amp, dt: float) -> np.ndarray:
+    """ε_j: 0.01 rad of position error in s, widened so that ρ(dt M0⁻¹ K) ≤ PERIOD_FRACTION, K_j = A_j S_v,j / ε_j."""
     n = robot.nv
     S_e, S_v = np.abs(np.diag(S[:, :n])), np.abs(np.diag(S[:, n:]))
-    M = pin.crba(robot.model, robot.model.createData(), robot.q_home)
-    m_j = np.maximum(np.diag(M), 1e-9)
-    amp = np.broadcast_to(kappa(np.zeros(2 * n)), (n,)) + 2.0 * np.broadcast_to(w_bar, (n,)) * phi_rms
-    return np.maximum(0.01 * S_e, 2.0 * dt * amp * S_v / m_j)
+    m_eff = _sizing.effective_inertia(robot, qs)
+    eps = np.maximum(0.01 * np.where(S_e > 0, S_e, S_v), amp * S_v * dt / (_sizing.PERIOD_FRACTION * m_eff))
+    eps = np.maximum(eps, 1e-12)
+    return eps / _sizing.period_limited(robot, qs, amp * S_v / eps, dt)
+
+
+def _eta_rule(robot, qs, Kp, Kv, S, R, layer_gain, phi_op: float) -> np.ndarray:
+    """η_j: the s-loop s̈ + d_j ṡ + b_j s = 0 critically damped, b_j = d_j² / 4 (see designed_config)."""
+    n = robot.nv
+    lam_fast, _, S_v = _surface_rates(Kp, Kv, S, n)
+    d = lam_fast + np.diag(np.linalg.inv(R)) * S_v + layer_gain
+    m_eff = _sizing.effective_inertia(robot, qs)
+    return 0.25 * d**2 * m_eff / (phi_op**2 * S_v)
 
 
 def _kappa(kappa, T, model_error: float, n: int):
@@ -212,18 +224,46 @@ def _kappa(kappa, T, model_error: float, n: int):
     return AffineKappa(positive_gain(kappa, "kappa", n, allow_zero=True), 0.0)
 
 
-def _adaptation(c: dict, robot, Kp, Kv, S, T, phi_rms: float) -> dict:
-    """M_W, δ, η and w̄ of (19), (23): the designed rules unless given."""
-    n = robot.nv
+def _bounds(c: dict, T, phi_rms: float, n: int) -> dict:
+    """M_W, δ and w̄ of (19), (23): the designed rules unless given."""
     model_error = positive(c["model_error"], "model_error")
     M_W = positive_gain(model_error**2 * (T / phi_rms) ** 2 if c["M_W"] is None else c["M_W"], "M_W", n)
     delta = positive_gain(0.1 * np.asarray(M_W) if c["delta"] is None else c["delta"], "delta", n)
-    eta = positive_gain(_eta_integral_rule(robot, Kp, Kv, S, phi_rms) if c["eta"] is None else c["eta"], "eta", n)
     w_bar = positive_gain(np.sqrt(M_W + delta) if c["w_bar"] is None else c["w_bar"], "w_bar", n)
-    return dict(model_error=model_error, M_W=M_W, delta=delta, eta=eta, w_bar=w_bar)
+    return dict(model_error=model_error, M_W=M_W, delta=delta, w_bar=w_bar)
 
 
-def designed_config(robot, Kp=CTC_KP, Kv=CTC_KV, torque_scale=None, **choices) -> HybridConfig:
+def _rates(c: dict, robot, qs, lmi: dict, S, kappa, bounds: dict, phis: tuple, dt: float) -> dict:
+    """ε of the boundary layer and η of (19): the designed, period-limited rules unless given."""
+    n = robot.nv
+    phi_rms, phi_op = phis
+    terms = _terms(c["terms"])
+    amp = (np.broadcast_to(kappa(np.zeros(2 * n)), (n,))
+           + 2.0 * np.broadcast_to(bounds["w_bar"], (n,)) * max(phi_rms, phi_op))
+    epsilon = c["epsilon"]
+    if c["switch"] in ("sat", "tanh") and epsilon is None:
+        epsilon = _layer(robot, qs, S, amp, dt)
+    make_switch(c["switch"], epsilon)  # validate the switch and its layer now
+    eta = c["eta"]
+    if eta is None:
+        layer_gain = np.zeros(n)
+        if "vsc" in terms and c["switch"] != "sign":
+            S_v = np.abs(np.diag(S[:, n:]))
+            layer_gain = amp * S_v / np.broadcast_to(epsilon, (n,)) / _sizing.effective_inertia(robot, qs)
+        eta = _eta_rule(robot, qs, lmi["Kp"], lmi["Kv"], S, lmi["R"], layer_gain, phi_op)
+    return dict(epsilon=epsilon, eta=positive_gain(eta, "eta", n), terms=terms)
+
+
+def _scale(robot, torque_scale, reference) -> np.ndarray:
+    """T: given, along the reference, or over the joint ranges (:mod:`~hybridctl.controllers.sizing`)."""
+    if torque_scale is not None:
+        return _checked_torque_scale(robot, torque_scale)
+    if reference is not None:
+        return _sizing.reference_torque_scale(robot, reference)
+    return _sizing.model_torque_scale(robot)
+
+
+def designed_config(robot, Kp=CTC_KP, Kv=CTC_KV, torque_scale=None, reference=None, **choices) -> HybridConfig:
     """The designed configuration for any n, as a :class:`HybridConfig`; each rule chosen a priori, none fitted.
 
     Every keyword of :class:`HybridConfig` may be given in ``choices``; a given value is used as is
@@ -252,7 +292,7 @@ def designed_config(robot, Kp=CTC_KP, Kv=CTC_KV, torque_scale=None, **choices) -
       (φ ≈ ±1, no information) nor linear (no approximation power).
     * **Per-joint bounds and rates** (the per-joint form of (19), :mod:`hybridctl.network`): column j
       of W drives joint j, so each column gets its own ball and rate, sized from that joint's
-      torque scale T_j (:func:`nominal_torque_scale`, floored at 2 % of the largest joint's so that no
+      torque scale T_j (the rule below, floored at 2 % of the largest joint's so that no
       joint's compensator is switched off by a numerically zero scale).
     * **M_W,j** = (T_j / φ_rms)² with φ_rms² = E‖φ‖² over normalised inputs: a column of norm
       √M_W,j delivers a torque as large as the joint's nominal torque scale, i.e. compensates a
@@ -260,17 +300,34 @@ def designed_config(robot, Kp=CTC_KP, Kv=CTC_KV, torque_scale=None, **choices) -
       near 32, far below what a 2× mass error needs.)
     * **w̄_j = √(M_W,j + δ_j)** in u_w (23): the bound the projection actually enforces on ‖w_j‖
       (the paper writes M_W, a bound on the squared norm).
-    * **η_j**: under (19) the network acts, to first order, as integral action
-      u̇_n,j ≈ −η_j ‖φ‖² s_j; on joint j (inertia m_j = M0_jj(q_home)) this adds the closed-loop
-      term k_I = η_j φ_rms² (B0ᵀP)_jj / m_j. η_j is set so that k_I / Kp_j equals the slow CTC pole
-      |λ_slow| of s² + Kv s + Kp: the network learns on the time scale at which the error decays.
+    * **Torque scale** T_j (:mod:`~hybridctl.controllers.sizing`): given; else along ``reference``
+      (max |τ_j| by inverse dynamics of the nominal model); else over configurations inside the joint
+      limits, max |G0_j| + max M0_jj v_j²/r_j. Velocity limits above 50 rad/s are placeholders (π rad/s
+      is used), and T_j is capped by the effort limit.
+    * **η_j** (learning rate): under (19) the network acts, to first order, as integral action
+      u̇_n,j ≈ −η_j ‖φ‖² s_j. With s ∝ ė + |λ_slow| e (the designed surface) the error dynamics factor
+      as (p + |λ_slow|)(p² + d_j p + b_j), b_j = η_j φ_op² (B0ᵀP)_vv,jj / m_j: the network leaves the
+      slow CTC mode alone and turns the fast one into an oscillator of stiffness b_j, damped by
+      d_j = |λ_fast| + (R⁻¹)_jj (B0ᵀP)_vv,jj + k_L,j (CTC, the H∞ term and the boundary layer's gain
+      k_L,j, 0 with sgn or without the VSC terms). η_j makes it critically damped: b_j = d_j²/4.
+      φ_op = ‖φ‖ where the arm works (along ``reference``, else at the home posture at rest) and
+      m_j = 1 / max_q (M0⁻¹)_jj over the operating configurations (coupling included).
     * **κ_j(x) = 0.05 T_j (1 + ‖x‖)** [N·m], times ``model_error``: the part of f(x_e) the p-unit
       network cannot represent (Assumption 2) is taken as 5 % of the joint's torque scale on the
       reference (x = 0), growing linearly as the state leaves it (doubling at ‖x‖ = 1). The paper's
       2‖x‖ is in N·m for its 4–8 kg arm and has no scale for other arms.
-    * **Boundary layer** (``switch="sat"`` / ``"tanh"`` without ``epsilon``): see :class:`HybridController`.
-    * ``model_error`` scales the derived M_W (× model_error²) and κ (× model_error); a given M_W or
-      κ is used as is.
+    * **Switching**: a boundary layer ``switch="sat"`` by default; sgn only in :func:`paper_config`
+      or when asked (``switch="sign"``). Layer width (discrete-time sliding mode): inside the layer
+      the switching terms are a velocity feedback K_j = A_j (B0ᵀP)_vv,jj / ε_j [N·m·s/rad], A_j =
+      κ_j(0) + 2 w̄_j φ the switching amplitude. ε_j is 0.01 rad of position error in s, widened so
+      that ρ(dt M0(q)⁻¹ K) ≤ 1/2 over the operating configurations: one control period never asks
+      for more than half the velocity error it sees, so the sampled loop has no mode near the
+      stability limit and the torque does not chatter at the control rate.
+    * ``model_error`` (default 1: actual torques up to twice the nominal) scales the derived M_W
+      (× model_error²) and κ (× model_error); a given M_W or κ is used as is.
+    * ``reference`` (optional, ``ref(t) -> (q_d, v_d, a_d)``): size T, φ_op and the operating
+      configurations from the motion to be tracked, sampled every 50 ms over 10 s.
+    * A keyword given as None applies its rule.
 
     Parameters
     ----------
@@ -279,7 +336,9 @@ def designed_config(robot, Kp=CTC_KP, Kv=CTC_KV, torque_scale=None, **choices) -
     Kp, Kv:
         CTC gains (scalar, vector or (n, n)); A0 must be Hurwitz.
     torque_scale:
-        T_j [N·m], shape (n,); default :func:`nominal_torque_scale` over the joint ranges.
+        T_j [N·m], shape (n,); default: the torque-scale rule above.
+    reference:
+        Optional reference the defaults are sized from (see above).
     **choices:
         Any other field of :class:`HybridConfig` (an unknown name is an UnknownKeywordError).
 
@@ -290,11 +349,11 @@ def designed_config(robot, Kp=CTC_KP, Kv=CTC_KV, torque_scale=None, **choices) -
     """
     robot = as_robot_model(robot)
     reject_unknown("designed_config", set(choices) - set(_INPUTS), FIELDS)
-    c = {**_INPUTS, **choices}
+    c = {**_INPUTS, **{k: v for k, v in choices.items() if v is not None}}  # None: apply the rule
     n = robot.nv
     Kp, Kv = check_gains(Kp, Kv, n)
-    center, scale, a_scale = input_normalisation(robot)
-    T = _checked_torque_scale(robot, torque_scale, a_scale)
+    center, scale, _ = input_normalisation(robot)
+    T = _scale(robot, torque_scale, reference)
     lmi = _lmi_parameters(n, Kp, Kv, c)
     if c["P"] is None:
         design = _design.design_hinf(n=n, objective=c["objective"], **lmi)
@@ -307,17 +366,16 @@ def designed_config(robot, Kp=CTC_KP, Kv=CTC_KV, torque_scale=None, **choices) -
     center = center if c["input_center"] is None else c["input_center"]
     scale = scale if c["input_scale"] is None else c["input_scale"]
     weight_scale = 3.5 / np.sqrt(m_inputs) if c["weight_scale"] is None else c["weight_scale"]
-    phi_rms = _phi_rms(_network(robot, c, center, scale, weight_scale))
-    adapt = _adaptation(c, robot, lmi["Kp"], lmi["Kv"], S, T, phi_rms)
-    kappa = _kappa(c["kappa"], T, adapt["model_error"], n)
+    network = _network(robot, c, center, scale, weight_scale)
+    phis = (_phi_rms(network), _operating_phi(network, robot, reference))
+    bounds = _bounds(c, T, phis[0], n)
+    kappa = _kappa(c["kappa"], T, bounds["model_error"], n)
     dt = positive(c["dt"], "dt")
-    epsilon = c["epsilon"]
-    if c["switch"] in ("sat", "tanh") and epsilon is None:
-        epsilon = _default_epsilon(robot, S, kappa, adapt["w_bar"], phi_rms, dt)
-    make_switch(c["switch"], epsilon)  # validate the switch and its layer now
+    qs = _sizing.operating_configurations(robot, reference)
+    rates = _rates(c, robot, qs, lmi, S, kappa, bounds, phis, dt)
     lmi.update(P=P, objective=c["objective"], hidden=c["hidden"], seed=c["seed"], kappa=kappa,
-               switch=c["switch"], epsilon=epsilon, torque_scale=T, dt=dt, terms=_terms(c["terms"]),
-               input_scale=scale, input_center=center, weight_scale=weight_scale, **adapt)
+               switch=c["switch"], torque_scale=T, dt=dt, input_scale=scale, input_center=center,
+               weight_scale=weight_scale, **bounds, **rates)
     return HybridConfig(**lmi, design=design)
 
 
@@ -379,22 +437,25 @@ class HybridController(ControllerBase):
         The bound on ‖W*‖_F used in u_w (23). Default √(M_W + δ) (the radius the projection
         actually enforces). The paper's printed law uses M_W itself (see ``paper()``).
     switch, epsilon:
-        "sign" (the printed law), or a boundary layer "sat" / "tanh" of width ε (scalar or per joint,
-        in the units of s). Default: ε_j = max(0.01 rad × (B0ᵀP)_ee,jj, 2 dt A_j (B0ᵀP)_vv,jj / m_j) — the
-        set where s is worth less than 0.01 rad of position error, widened where needed so that the
-        linear gain inside the layer, A_j/ε_j on s (a velocity gain A_j (B0ᵀP)_vv,jj / ε_j), stays
-        below half the limit 2 m_j / dt of discrete-time stability at the control period dt
-        (A_j = κ_j(0) + 2 w̄_j φ_rms, the switching amplitude; m_j = M0_jj(q_home)). Without this,
-        a light wrist joint chatters in a limit cycle inside the layer.
+        "sat" (default) / "tanh", a boundary layer of width ε (scalar or per joint, in the units of
+        s), or "sign" (the printed law, chatters at the control rate). Default ε: the
+        period-limited rule of :func:`designed_config` (ρ(dt M0⁻¹ K) ≤ 1/2 for the layer's
+        velocity gain K over the operating configurations; the coupled M0⁻¹, not its diagonal:
+        sized on the diagonal, UR5's layer had ρ ≈ 4.6 and chattered at ±10 N·m per period).
     dt:
         Control period the boundary layer is designed for [s] (default 1 ms).
     torque_scale:
-        T_j [N·m], shape (n,): the nominal torque scale the network bounds are sized from. Default
-        :func:`nominal_torque_scale` over the joint ranges; presets pass the torque their reference needs.
+        T_j [N·m], shape (n,): the nominal torque scale the network bounds are sized from. Default:
+        along ``reference`` when given, else over the joint ranges (placeholder velocity limits
+        recognised, capped by the effort limits; :func:`designed_config`); presets pass the torque their
+        reference needs.
+    reference:
+        Optional ``ref(t) -> (q_d, v_d, a_d)`` the defaults are sized from (torque scale, the
+        network's operating ‖φ‖, the configurations the period limit is checked on).
     model_error:
         The relative model error the compensator is sized for (default 1.0: the actual torques may be
         up to twice the nominal ones). Scales the projection bounds (M_W ∝ model_error²), hence u_w,
-        and κ's floor. Presets use smaller values consistent with their perturbations.
+        and κ's floor.
     terms:
         Which compensator terms are on, a subset of {"nn", "hinf", "vsc"} ("vsc" = u_s and u_w);
         τ0 is always on. E.g. ``terms=("nn",)`` is CTC + NN.
@@ -566,26 +627,14 @@ def _jsonable(value):
     return value
 
 
-def _sample_configurations(robot, count: int, rng) -> np.ndarray:
-    """Configurations spread uniformly over the joint ranges (finite limits, else ±π), shape (count, nq)."""
-    m = robot.model
-    qs = np.tile(pin.neutral(m), (count, 1))
-    for jid in range(1, m.njoints):
-        j = m.joints[jid]
-        if j.nq == 1 and j.nv == 1:
-            lo = max(m.lowerPositionLimit[j.idx_q], -np.pi)
-            hi = min(m.upperPositionLimit[j.idx_q], np.pi)
-            if not hi > lo:
-                lo, hi = -np.pi, np.pi
-            qs[:, j.idx_q] = rng.uniform(lo, hi, count)
-        elif j.nq == 2 and j.nv == 1:  # continuous joint: (cos θ, sin θ)
-            th = rng.uniform(-np.pi, np.pi, count)
-            qs[:, j.idx_q], qs[:, j.idx_q + 1] = np.cos(th), np.sin(th)
-    return qs
+_sample_configurations = _sizing.sample_configurations
 
 
 def nominal_torque_scale(robot, a_scale: np.ndarray, samples: int = 64) -> np.ndarray:
-    """T_j = max_q |G0_j(q)| + max_q M0_jj(q) a_scale_j [N·m]: the nominal torque scale per joint.
+    """T_j = max_q |G0_j(q)| + max_q M0_jj(q) a_scale_j [N·m] for a given acceleration scale (uncapped).
+
+    The default torque scale is :func:`hybridctl.controllers.sizing.model_torque_scale` (placeholder
+    velocity limits recognised, capped by the effort limits); this is its uncapped core.
 
     Sampled over configurations spread over the joint range (seeded, so deterministic).
     """
@@ -620,8 +669,7 @@ def input_normalisation(robot) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
                 center_q[j.idx_q] = 0.5 * (hi + lo) if 0.5 * (hi - lo) <= np.pi else 0.0
                 scale_q[j.idx_q] = half
                 pos_scale[j.idx_v] = half
-    vlim = robot.velocity_limit
-    v_scale = np.where(np.isfinite(vlim), vlim, np.pi)
+    v_scale = _sizing.velocity_scale(robot)
     a_scale = v_scale**2 / pos_scale
     center = np.concatenate([center_q, np.zeros(3 * m.nv)])
     scale = np.concatenate([scale_q, v_scale, v_scale, a_scale])
@@ -640,7 +688,7 @@ def _phi_rms(network: Network, samples: int = 512) -> float:
 # -- registry factories ------------------------------------------------------------------------------
 def make(robot, *, seed: int = 0, Kp=None, Kv=None, **params) -> HybridController:
     """Registry factory ``"hybrid"``: the designed configuration, Kp, Kv (default 100, 50) and any field."""
-    check_keywords("hybrid", make, set(params) - set(FIELDS) - {"torque_scale"}, FIELDS)
+    check_keywords("hybrid", make, set(params) - set(FIELDS) - {"torque_scale", "reference"}, FIELDS)
     return _named("hybrid", robot, seed, Kp, Kv, params)
 
 
@@ -663,7 +711,8 @@ def _named(name: str, robot, seed, Kp, Kv, params) -> HybridController:
 
 def _ablation(name: str, terms: tuple):
     def factory(robot, *, seed: int = 0, Kp=None, Kv=None, **params) -> HybridController:
-        check_keywords(name, factory, set(params) - (set(FIELDS) - {"terms"}), set(FIELDS) - {"terms"})
+        allowed = (set(FIELDS) - {"terms"}) | {"reference"}
+        check_keywords(name, factory, set(params) - allowed, allowed)
         return _named(name, robot, seed, Kp, Kv, {**params, "terms": terms})
 
     factory.__name__ = factory.__qualname__ = f"make_{name}"

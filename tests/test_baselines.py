@@ -334,7 +334,10 @@ def test_tracks_nominal_plant(name, nominal_runs):
 
 def _lyapunov_run(two_link, actual, dt):
     ref = hc.trajectories.paper_two_link()
-    ctrl = SlotineLi(two_link, true_params=actual)
+    # the gains these measurements were made with (Λ the fast root, Γ = 0.1; the defaults are now Λ slow, Γ = 1)
+    lam, kd = factor_ctc_gains(100.0, 50.0)
+    ctrl = SlotineLi(two_link, Lambda=lam[0], KD=kd[0] * np.diag(two_link.mass_matrix(two_link.q_home)), Gamma=0.1,
+                     true_params=actual)
     r = hc.simulate(actual, ctrl, ref, 2.0, q0=ref(0.0)[0] + 0.1, dt=dt)
     V, s = r.signals["lyapunov"], r.parts["s"]
     dV = np.diff(V)

@@ -13,6 +13,16 @@ This is the classic decentralised tuning; it is equal bandwidth *per joint*, not
 arm: on the two-link arm at q_home the modes of M0⁻¹ diag(M0) are 0.53 and 9.47 times the
 per-joint ones. ``PDGravity.matched_gains(model, coupled=True)`` gives K_P = M0(q_home) Kp,
 K_D = M0(q_home) Kv instead, whose linearisation at rest at q_home is exactly CTC's.
+
+Period limit
+------------
+The matched damping is a velocity feedback held for one control period: it moves the velocity error
+by dt M0(q)⁻¹ K_D ė per period, and with the coupled inertia of a light wrist (Kinova's along its
+reference: ρ(dt M0⁻¹ K_D) = 2.4 > 2) the sampled loop is unstable and the torque chatters at the
+effort limits. The default gains are therefore scaled by one common factor (the ratio K_P/K_D, hence
+the damping ratio, is kept) so that ρ(dt M0(q)⁻¹ K_D) ≤ 1 over configurations spread over the joint
+ranges (:func:`~hybridctl.controllers.sizing.period_limited`): one period never overshoots the
+velocity error. Gains given explicitly are used as given.
 """
 
 from __future__ import annotations
@@ -25,6 +35,7 @@ import pinocchio as pin
 from .._validate import as_spd, as_vector, positive
 from ..models import RobotModel, as_robot_model
 from ..protocol import ControllerBase
+from . import sizing
 from ._common import (
     CTC_KP,
     CTC_KV,
@@ -52,23 +63,25 @@ class PDGravity(ControllerBase):
         Nominal RobotModel (or pinocchio.Model).
     Kp:
         Stiffness K_P [N·m/rad] (or [N/m]): scalar, (nv,) or symmetric positive definite (nv, nv).
-        Default diag(M0(q_home)) × 100 s⁻² (module docstring: equal bandwidth with CTC).
+        Default diag(M0(q_home)) × 100 s⁻² (module docstring: equal bandwidth with CTC), period-limited.
     Kv:
-        Damping K_D [N·m·s/rad]: same forms. Default diag(M0(q_home)) × 50 s⁻¹.
+        Damping K_D [N·m·s/rad]: same forms. Default diag(M0(q_home)) × 50 s⁻¹, period-limited.
+    dt:
+        Control period the default gains are limited for [s] (default 1 ms).
     """
 
     name = "pd"
 
-    def __init__(self, model, Kp=None, Kv=None, **unknown):
+    def __init__(self, model, Kp=None, Kv=None, *, dt=1e-3, **unknown):
         check_keywords("PDGravity", PDGravity.__init__, unknown)
         self.robot: RobotModel = as_robot_model(model)
         self.model = self.robot.model
         self.data = self.model.createData()
         n = self.nv = self.model.nv
         if Kp is None or Kv is None:
-            m_home = home_inertia_diagonal(self.robot)
-        self.Kp = as_spd(CTC_KP * m_home if Kp is None else Kp, n, "Kp")
-        self.Kv = as_spd(CTC_KV * m_home if Kv is None else Kv, n, "Kv")
+            kp_d, kv_d = period_limited_gains(self.robot, *self.matched_gains(self.robot), dt)
+        self.Kp = as_spd(kp_d if Kp is None else Kp, n, "Kp")
+        self.Kv = as_spd(kv_d if Kv is None else Kv, n, "Kv")
         self._last: dict = {}
 
     @classmethod
@@ -115,8 +128,22 @@ class PDGravity(ControllerBase):
                 **model_description(self.robot)}
 
 
-def make(robot, *, seed: int = 0, Kp=None, Kv=None, KP=None, KD=None, coupled: bool = False, **unknown) -> PDGravity:
-    """Registry factory ``"pd"``: PD + gravity matched to the CTC gains Kp, Kv (scalars, default 100, 50).
+def period_limited_gains(robot, K_P, K_D, dt: float = 1e-3):
+    """(K_P, K_D) × f, f ≤ 1 the largest factor with ρ(dt M0(q)⁻¹ K_D) ≤ 1 over the joint ranges (module docstring).
+
+    ``K_P``, ``K_D``: (nv,) diagonals [N·m/rad], [N·m·s/rad] (the coupled gains M0 Kp, M0 Kv are not limited).
+    """
+    robot = as_robot_model(robot)
+    qs = sizing.operating_configurations(robot)
+    K_D = np.asarray(K_D, dtype=float)
+    factor = sizing.period_limited(robot, qs, K_D, positive(dt, "dt"), fraction=1.0)
+    return np.asarray(K_P, dtype=float) * factor, K_D * factor
+
+
+def make(robot, *, seed: int = 0, Kp=None, Kv=None, KP=None, KD=None, coupled: bool = False, dt=1e-3,
+         **unknown) -> PDGravity:
+    """Registry factory ``"pd"``: PD + gravity matched to the CTC gains Kp, Kv (scalars, default 100, 50),
+    period-limited for the control period ``dt`` (module docstring).
 
     ``KP``, ``KD``: the torque-unit gains themselves (then Kp, Kv must not be given); ``coupled``: see
     :meth:`PDGravity.matched_gains`. ``seed`` is unused.
@@ -128,10 +155,10 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, KP=None, KD=None, coupled: b
         return PDGravity(robot, Kp=KP, Kv=KD)
     K_P, K_D = PDGravity.matched_gains(robot, CTC_KP if Kp is None else Kp, CTC_KV if Kv is None else Kv,
                                        coupled=coupled)
-    return PDGravity(robot, Kp=K_P, Kv=K_D)
+    return PDGravity(robot, Kp=K_P, Kv=K_D) if coupled else PDGravity(robot, *period_limited_gains(robot, K_P, K_D, dt))
 
 
 #: The keywords that set what Kp, Kv would otherwise set (a preset's CTC gains are not passed with them).
 make.gain_keywords = ("KP", "KD")
 
-__all__ = ["PDGravity", "make"]
+__all__ = ["PDGravity", "make", "period_limited_gains"]

@@ -16,12 +16,13 @@ import warnings
 import numpy as np
 import pinocchio as pin
 
-from .._validate import per_joint
+from .._validate import per_joint, positive
 from ..errors import ParameterError, ShapeError
 from ..models import RobotModel, as_robot_model
 from ..protocol import ControllerBase
 from ._common import CTC_KP, CTC_KV, check_keywords, diagonal_of, exclusive, model_description, symmetric_mass_matrix
 from .ctc import check_gains, ctc_roots
+from .sizing import PERIOD_FRACTION
 
 
 def factor_ctc_gains(Kp=CTC_KP, Kv=CTC_KV) -> tuple[np.ndarray, np.ndarray]:
@@ -73,14 +74,20 @@ class SlidingMode(ControllerBase):
         paper's perturbed two-link case (masses × 2, lengths × 1.2) along its reference, so the
         sliding condition holds there. For another robot or perturbation, size it to a bound on Δ.
     phi:
-        Boundary-layer width Φ [rad/s], scalar or (nv,), > 0. Default 0.5 rad/s, i.e. a
-        precision Φ/Λ ≈ 0.01 rad; inside the layer the switching term adds K/Φ = 60 s⁻¹ to
-        the s-dynamics (well below the 1 kHz control rate).
+        Boundary-layer width Φ [rad/s], scalar or (nv,), > 0. Default (discrete-time sliding mode)
+        Φ = K dt / PERIOD_FRACTION = 2 K dt: inside the layer the switching term adds the gain K/Φ
+        to the s-dynamics (exactly, on the nominal model: it is multiplied by M0), and one period
+        dt then removes half of s, the most a sampled loop can use without ringing; the layer is
+        as thin as the control period allows. K = 30 rad/s², dt = 1 ms: Φ = 0.06 rad/s, a precision
+        Φ/Λ ≈ 1.3 mrad, K/Φ = 500 s⁻¹ (the former default Φ = 0.5 gave 60 s⁻¹ and 8× the error).
+    dt:
+        Control period the default layer is sized for [s] (default 1 ms).
     """
 
     name = "smc"
 
-    def __init__(self, model, Kp=CTC_KP, Kv=CTC_KV, *, Lambda=None, k=30.0, phi=0.5, lam=None, **unknown):
+    def __init__(self, model, Kp=CTC_KP, Kv=CTC_KV, *, Lambda=None, k=30.0, phi=None, dt=1e-3, lam=None,
+                 **unknown):
         check_keywords("SlidingMode", SlidingMode.__init__, unknown)
         if lam is not None:
             warnings.warn("SlidingMode(lam=) is deprecated; use Lambda= (the name SlotineLi uses)",
@@ -112,7 +119,10 @@ class SlidingMode(ControllerBase):
         self.k = per_joint(k, n, "k")
         if not np.all(self.k >= 0):
             raise ParameterError(f"k (the switching gain K [rad/s²]) must be finite and >= 0, got {self.k.tolist()}")
-        self.phi = per_joint(phi, n, "phi")
+        if phi is None:
+            self.phi = np.maximum(self.k, 1e-9) * positive(dt, "dt") / PERIOD_FRACTION
+        else:
+            self.phi = per_joint(phi, n, "phi")
         if not np.all(self.phi > 0):
             raise ParameterError(f"phi (the boundary-layer width Φ [rad/s]) must be > 0, got {self.phi.tolist()}")
         self._inv_phi = 1.0 / self.phi
@@ -153,7 +163,7 @@ class SlidingMode(ControllerBase):
                 **model_description(self.robot)}
 
 
-def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, k_D=None, k=30.0, phi=0.5,
+def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, k_D=None, k=30.0, phi=None, dt=1e-3,
          **unknown) -> SlidingMode:
     """Registry factory ``"smc"``: :class:`SlidingMode` on the CTC gains Kp, Kv (default 100, 50), or on Λ, k_D.
 
@@ -164,7 +174,7 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, k_D=None, k=30.
     check_keywords("smc", make, unknown)
     exclusive("smc", {"Kp": Kp, "Kv": Kv, "Lambda": Lambda, "k_D": k_D}, ("Kp", "Kv"), ("Lambda", "k_D"))
     if Lambda is None and k_D is None:
-        return SlidingMode(robot, CTC_KP if Kp is None else Kp, CTC_KV if Kv is None else Kv, k=k, phi=phi)
+        return SlidingMode(robot, CTC_KP if Kp is None else Kp, CTC_KV if Kv is None else Kv, k=k, phi=phi, dt=dt)
     n = as_robot_model(robot).nv
     lam_fast, kd_slow = factor_ctc_gains(CTC_KP, CTC_KV)
     lam = per_joint(lam_fast[0] if Lambda is None else Lambda, n, "Lambda")
@@ -172,7 +182,7 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, k_D=None, k=30.
     if not (np.all(lam > 0) and np.all(kd > 0) and np.all(lam >= kd)):
         raise ParameterError(f"smc: Lambda={lam.tolist()} and k_D={kd.tolist()} must be > 0 with Lambda >= k_D "
                              "(Λ is the fast root of the CTC polynomial)")
-    return SlidingMode(robot, lam * kd, lam + kd, Lambda=lam, k=k, phi=phi)
+    return SlidingMode(robot, lam * kd, lam + kd, Lambda=lam, k=k, phi=phi, dt=dt)
 
 
 #: The keywords that set what Kp, Kv would otherwise set (a preset's CTC gains are not passed with them).

@@ -3,8 +3,15 @@
     τ = Y(q, q̇, q̇_r, q̈_r) θ̂ − K_D s,  θ̂̇ = −Γ Yᵀ s,  s = ė + Λ e,
 
 on the nominal model. Its default gains are matched to computed torque, Eq. (8), with Kp = 100 s⁻²,
-Kv = 50 s⁻¹: p² + Kv p + Kp = (p + Λ)(p + k_D), Λ the fast root (≈ 47.9 s⁻¹), k_D the slow one
-(≈ 2.09 s⁻¹), and K_D = diag(M0(q_home)) k_D in torque units.
+Kv = 50 s⁻¹: p² + Kv p + Kp = (p + Λ)(p + k_D), Λ the *slow* root (≈ 2.09 s⁻¹), k_D the fast one
+(≈ 47.9 s⁻¹), and K_D = diag(M0(q_home)) k_D in torque units.
+
+Why Λ is the slow root: both factorisations give CTC's poles on the nominal arm, but the reference
+velocity q̇_r = q̇_d − Λ e scales with Λ. With the fast root, an initial error of 2.3 rad (the paper's
+case, q(0) = [2, 2]) asks for q̇_r ≈ 110 rad/s, the Coriolis term C(q, q̇) q̇_r becomes a velocity
+feedback far beyond what a 1 ms period can hold, and the law diverged within 30 ms for every Γ ≥ 0.1
+(issue 7). With the slow root, s = ė + Λ e is the slow CTC mode (the hybrid's sliding surface),
+q̇_r never asks for more than that mode, and the fast root acts on s through K_D.
 
 The Slotine–Li regressor
 ------------------------
@@ -47,6 +54,15 @@ from ..models import RobotModel, as_robot_model
 from ..protocol import ControllerBase
 from ._common import CTC_KP, CTC_KV, check_keywords, exclusive, home_inertia_diagonal, model_description
 from .sliding_mode import factor_ctc_gains
+
+#: Default adaptation gain Γ (× I), see :class:`SlotineLi`.
+GAMMA = 1.0
+
+
+def default_factors(Kp=CTC_KP, Kv=CTC_KV) -> tuple[np.ndarray, np.ndarray]:
+    """(Λ, k_D) of the default: Λ the slow root of p² + Kv p + Kp, k_D the fast one (module docstring)."""
+    lam_fast, kd_slow = factor_ctc_gains(Kp, Kv)
+    return kd_slow, lam_fast
 
 
 def dynamic_parameters(model) -> np.ndarray:
@@ -97,17 +113,17 @@ class SlotineLi(ControllerBase):
     model:
         Nominal RobotModel (or pinocchio.Model); its kinematics are taken as known.
     Lambda:
-        Λ [1/s]: scalar, (nv,) or symmetric positive definite (nv, nv). Default the fast root
-        of p² + 50 p + 100 (≈ 47.9 s⁻¹, module docstring).
+        Λ [1/s]: scalar, (nv,) or symmetric positive definite (nv, nv). Default the slow root
+        of p² + 50 p + 100 (≈ 2.09 s⁻¹, module docstring).
     KD:
-        K_D [N·m·s/rad]: same forms, SPD. Default diag(M0(q_home)) × 2.09 s⁻¹ (the slow root).
+        K_D [N·m·s/rad]: same forms, SPD. Default diag(M0(q_home)) × 47.9 s⁻¹ (the fast root).
     Gamma:
         Adaptation gain Γ, (p, p) SPD, (p,) diagonal or a scalar (× I), p = 10 N_b; units
-        [parameter unit]² / (N·m·s) per entry. Default 0.1: on the paper's two-link case at
-        dt = 1 ms it cuts the error of the last second of 10 s about eightfold (0.078 → 0.0095 rad
-        with masses × 2); Γ = 1 already makes the explicit-Euler law overshoot (V jumps by
-        tens of J per period) and Γ = 10 diverges. The law is a sampled one: keep
-        dt ‖Γ^½ Yᵀ M⁻¹ Y Γ^½‖ ≪ 1.
+        [parameter unit]² / (N·m·s) per entry. Default :data:`GAMMA` = 1 (× I), measured, not
+        derived: on every preset started on its reference (2 s, 1 kHz) Γ = 1 keeps the chattering
+        within 2.7× CTC's (Γ = 3: up to 3.9×, Γ = 10: up to 13×), while Γ = 0.1 learns too slowly to
+        beat CTC on Panda (worst joint 4.8× CTC's L2). The law is a sampled one: keep
+        dt² ρ(M⁻¹ Y Γ Yᵀ) ≪ 1.
     theta0:
         θ̂(0), shape (p,). Default the nominal model's :func:`dynamic_parameters`.
     true_params:
@@ -119,15 +135,16 @@ class SlotineLi(ControllerBase):
 
     name = "slotine_li"
 
-    def __init__(self, model, Lambda=None, KD=None, Gamma=0.1, *, theta0=None, true_params=None, **unknown):
+    def __init__(self, model, Lambda=None, KD=None, Gamma=None, *, theta0=None, true_params=None, **unknown):
         check_keywords("SlotineLi", SlotineLi.__init__, unknown)
         self.robot: RobotModel = as_robot_model(model)
         self.model = self.robot.model
         self.data = self.model.createData()
         n = self.nv = self.model.nv
-        lam_fast, kd_slow = factor_ctc_gains(CTC_KP, CTC_KV)
-        self.Lambda = as_spd(lam_fast[0] if Lambda is None else Lambda, n, "Lambda")
-        self.KD = as_spd(kd_slow[0] * home_inertia_diagonal(self.robot) if KD is None else KD, n, "KD")
+        lam, kd = default_factors(CTC_KP, CTC_KV)
+        self.Lambda = as_spd(lam[0] if Lambda is None else Lambda, n, "Lambda")
+        self.KD = as_spd(kd[0] * home_inertia_diagonal(self.robot) if KD is None else KD, n, "KD")
+        Gamma = GAMMA if Gamma is None else Gamma
         self.theta_nominal = dynamic_parameters(self.model)
         p = self.n_params = self.theta_nominal.size
         G = as_spd(Gamma, p, "Gamma")
@@ -236,9 +253,9 @@ class SlotineLi(ControllerBase):
                 **model_description(self.robot)}
 
 
-def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, KD=None, Gamma=0.1, theta0=None,
+def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, KD=None, Gamma=None, theta0=None,
          true_params=None, **unknown) -> SlotineLi:
-    """Registry factory ``"slotine_li"``: Λ = diag(fast roots), K_D = diag(M0(q_home)) × slow roots of
+    """Registry factory ``"slotine_li"``: Λ = diag(slow roots), K_D = diag(M0(q_home)) × fast roots of
     p² + Kv p + Kp (Kp, Kv scalars or (nv,), default 100, 50), or ``Lambda``, ``KD`` given directly
     (then not with Kp, Kv: both set Λ and K_D). The other keywords are :class:`SlotineLi`'s; ``seed`` is unused.
     """
@@ -247,7 +264,7 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, KD=None, Gamma=
     robot = as_robot_model(robot)
     if Lambda is None and KD is None:
         n = robot.nv
-        lam, kd = factor_ctc_gains(per_joint(CTC_KP if Kp is None else Kp, n, "Kp"),
+        lam, kd = default_factors(per_joint(CTC_KP if Kp is None else Kp, n, "Kp"),
                                    per_joint(CTC_KV if Kv is None else Kv, n, "Kv"))
         Lambda, KD = np.diag(lam), np.diag(kd * home_inertia_diagonal(robot))
     return SlotineLi(robot, Lambda=Lambda, KD=KD, Gamma=Gamma, theta0=theta0, true_params=true_params)
@@ -256,4 +273,4 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, KD=None, Gamma=
 #: The keywords that set what Kp, Kv would otherwise set (a preset's CTC gains are not passed with them).
 make.gain_keywords = ("Lambda", "KD")
 
-__all__ = ["SlotineLi", "slotine_li_regressor", "dynamic_parameters", "make"]
+__all__ = ["SlotineLi", "slotine_li_regressor", "dynamic_parameters", "make", "default_factors", "GAMMA"]

@@ -8,6 +8,11 @@ Subcommands
     Simulate one preset or URDF with a controller and write run.npz, plot.png and summary.json.
 ``hybridctl sweep --robot NAME --controllers A,B --samples N --out DIR``
     A Monte Carlo campaign: every controller on the same sampled plants (local pool or Ray).
+``hybridctl check --robot NAME | --urdf PATH``
+    Cross-check Pinocchio against MuJoCo on an arm: M, nle, forward dynamics, a closed loop (needs ``mujoco``).
+``hybridctl certify --robot NAME [--spread mass=0.2,com=0.005,payload=1.2@frame]``
+    What Theorem 1 guarantees for a parameter spread: the covering structure, a verified P, ρ, or the largest
+    certifiable fraction (see :mod:`hybridctl.certify`).
 ``hybridctl replay run.npz``
     Replay a saved result in meshcat (needs the ``viz`` extra).
 
@@ -19,11 +24,13 @@ the library functions take plain arguments and print through a ``log=`` callable
 from __future__ import annotations
 
 import argparse
+import json
 import sys
+from pathlib import Path
 
 from ._version import __version__
 from .controllers import NAMES as CONTROLLERS
-from .errors import HybridCtlError
+from .errors import HybridCtlError, ParameterError
 
 DEFAULT_VIEWER_PORT = 7000
 
@@ -59,6 +66,20 @@ def add_viz_arguments(parser) -> None:
     group.add_argument("--no-wait", action="store_true", help="with --viz: exit at the end instead of serving on")
 
 
+def _add_plant_arguments(p, *, unmodelled: bool) -> None:
+    from .plants import REGISTRY as PLANTS
+
+    p.add_argument("--plant", default=None if not unmodelled else "pinocchio", choices=sorted(PLANTS),
+                   help="the simulator of the actual arm (default: pinocchio" + ("" if unmodelled else
+                                                                                 ", or the scenario's") + ")")
+    if unmodelled:
+        p.add_argument("--unmodelled", default=None, metavar="SPEC",
+                       help="joint dynamics only the plant has: damping=N·m·s/rad,armature=kg·m²,friction=N·m, "
+                            "a scalar or one value per joint separated by ':' (default: none)")
+        p.add_argument("--substeps", type=int, default=None, help="plant integration steps per control period "
+                       "(default: 1 for pinocchio, 10 for mujoco)")
+
+
 def _add_run(sub) -> None:
     p = sub.add_parser("run", help="simulate a preset or URDF with a controller")
     g = p.add_mutually_exclusive_group(required=True)
@@ -72,6 +93,7 @@ def _add_run(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the perturbation and the network")
     p.add_argument("--dt", type=float, default=1e-3, help="control period [s]")
     p.add_argument("--no-limits", action="store_true", help="do not clamp torques to the effort limits")
+    _add_plant_arguments(p, unmodelled=True)
     p.add_argument("--out", default=None, help="folder for run.npz, plot.png and summary.json")
     add_viz_arguments(p)
     p.set_defaults(func=_cmd_run)
@@ -83,7 +105,8 @@ def _cmd_run(args) -> int:
     viz = {"port": args.port, "open": args.open, "speed": args.viz_speed} if args.viz else False
     r, _ = run(robot=args.robot, urdf=args.urdf, actual_urdf=args.actual, perturb_spec=args.perturb,
                controller=args.controller, duration=args.duration, seed=args.seed, out=args.out, dt=args.dt,
-               torque_limits=False if args.no_limits else None, viz=viz)
+               torque_limits=False if args.no_limits else None, viz=viz, plant=args.plant,
+               unmodelled=args.unmodelled, substeps=args.substeps)
     if viz and viz.get("live") is not None:
         if args.no_wait:
             viz["live"].viewer.close()
@@ -107,6 +130,7 @@ def _add_sweep(sub) -> None:
     p.add_argument("--backend", choices=("local", "ray"), default="local")
     p.add_argument("--workers", type=int, default=None, help="processes / Ray CPUs (default: up to 2)")
     p.add_argument("--address", default=None, help="Ray cluster address (default: start a local Ray)")
+    _add_plant_arguments(p, unmodelled=False)
     p.add_argument("--out", required=True)
     g = p.add_mutually_exclusive_group()
     g.add_argument("--force", action="store_true", help="overwrite an existing output folder")
@@ -120,8 +144,54 @@ def _cmd_sweep(args) -> int:
     controllers = [c.strip() for c in args.controllers.split(",") if c.strip()]
     sweep(args.out, robot=args.robot, controllers=controllers, samples=args.samples, duration=args.duration,
           seed=args.seed, scenario=args.scenario, backend=args.backend, workers=args.workers,
-          address=args.address, dt=args.dt, force=args.force, resume=args.resume)
+          address=args.address, dt=args.dt, force=args.force, resume=args.resume, plant=args.plant)
     return 0
+
+
+# -- check ------------------------------------------------------------------------------------------------
+def _add_check(sub) -> None:
+    p = sub.add_parser("check", help="cross-check Pinocchio against MuJoCo on an arm (needs hybridctl[mujoco])")
+    src = p.add_mutually_exclusive_group(required=True)
+    src.add_argument("--robot", help="a preset (hc.presets) or example-robot-data name, e.g. ur5, panda")
+    src.add_argument("--urdf", help="path of a URDF file (your own arm)")
+    p.add_argument("--lock-joints", default="", help="comma-separated joints to lock (e.g. gripper fingers)")
+    p.add_argument("--gravity", type=float, default=None, help="gravity magnitude [m/s^2] (default: the model's)")
+    p.add_argument("--samples", type=int, default=20, help="random states compared (default 20)")
+    p.add_argument("--seed", type=int, default=0, help="seed of the random states (default 0)")
+    p.add_argument("--tol", type=float, default=None,
+                   help="one tolerance for every quantity (default 1e-6: relative for M, nle, aba; rad for the loop)")
+    p.add_argument("--duration", type=float, default=0.5, help="closed-loop horizon [s] (default 0.5)")
+    p.add_argument("--substeps", type=int, default=10, help="integration steps per 1 ms period (default 10)")
+    p.add_argument("--json", default=None, help="also write the report as JSON to this file")
+    p.set_defaults(func=_cmd_check)
+
+
+def _check_robot(args):
+    """The RobotModel that ``--robot`` / ``--urdf`` (with ``--lock-joints``, ``--gravity``) names."""
+    from .models import load_model
+    from .presets import presets
+
+    lock = tuple(j.strip() for j in (args.lock_joints or "").split(",") if j.strip())
+    if args.robot and args.robot in presets and not lock and args.gravity is None:
+        return presets[args.robot].nominal()
+    return load_model(args.robot or args.urdf, lock_joints=lock, gravity=args.gravity, load_geometry=False)
+
+
+def _cmd_check(args) -> int:
+    """Run ``hybridctl check``; returns 0 when every gap is within tolerance, 1 otherwise."""
+    from .check import TOLERANCES, cross_check
+
+    tol = None
+    if args.tol is not None:
+        if not args.tol > 0:
+            raise ParameterError(f"--tol must be > 0, got {args.tol}")
+        tol = {k: args.tol for k in TOLERANCES}
+    report = cross_check(_check_robot(args), samples=args.samples, seed=args.seed, T=args.duration,
+                         substeps=args.substeps, tolerances=tol)
+    print(report.table())
+    if args.json:
+        Path(args.json).write_text(json.dumps(report.as_dict(), indent=2))
+    return 0 if report.ok else 1
 
 
 # -- replay -----------------------------------------------------------------------------------------------
@@ -164,13 +234,48 @@ def _add_replay(sub) -> None:
     add_replay_arguments(p)
     p.set_defaults(func=run_replay)
 
+# -- certify ----------------------------------------------------------------------------------------------
+def _add_certify(sub) -> None:
+    p = sub.add_parser("certify", help="what Theorem 1 guarantees for an arm's parameter spread (H-inf bound (24))")
+    p.add_argument("--robot", required=True, help="preset name (see hc.presets)")
+    p.add_argument("--spread", default=None, help="mass=0.2,com=0.005,payload=1.2@frame (default: the preset's "
+                                                  "mass_spread, com_spread and payload)")
+    p.add_argument("--kp", type=float, default=None, help="CTC Kp [1/s^2] (default: the preset's)")
+    p.add_argument("--kv", type=float, default=None, help="CTC Kv [1/s] (default: the preset's)")
+    p.add_argument("--box", default="0.05,0.5", help="error box |e| [rad], |edot| [rad/s] (default 0.05,0.5)")
+    p.add_argument("--cover", choices=("bound", "sampled"), default="bound",
+                   help="bound: exact over the parameter box (default); sampled: sampled plants")
+    p.add_argument("--states", type=int, default=25, help="sampled states (default 25)")
+    p.add_argument("--seed", type=int, default=0)
+    p.set_defaults(func=_cmd_certify)
+
+
+def _cmd_certify(args) -> int:
+    from .certify import Box, Spread, certify
+    from .errors import ParameterError
+    from .presets import presets
+
+    preset = presets[args.robot]
+    nominal = preset.nominal()
+    spread = (Spread.from_preset(preset) if args.spread is None
+              else Spread.parse(args.spread, payload_frame=preset.ee_frame or None))
+    try:
+        e, edot = (float(x) for x in args.box.split(","))
+    except ValueError:
+        raise ParameterError(f"--box {args.box!r}: expected two numbers E,EDOT, e.g. 0.05,0.5") from None
+    gains = (preset.Kp if args.kp is None else args.kp, preset.Kv if args.kv is None else args.kv)
+    cert = certify(nominal, spread, preset.reference(nominal), gains, box=Box(e, edot), horizon=preset.T,
+                   cover=args.cover, states=args.states, seed=args.seed)
+    print(cert.report())
+    return 0 if cert.certified else 1
+
 
 def build_parser() -> argparse.ArgumentParser:
     """The ``hybridctl`` parser with every subcommand."""
     parser = argparse.ArgumentParser(prog="hybridctl", description=__doc__.split("\n\n")[0])
     parser.add_argument("--version", action="version", version=f"hybridctl {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
-    for add in (_add_reproduce, _add_run, _add_sweep, _add_replay):
+    for add in (_add_reproduce, _add_run, _add_sweep, _add_check, _add_replay, _add_certify):
         add(sub)
     return parser
 

@@ -34,12 +34,14 @@ import pinocchio as pin
 
 from . import __version__
 from ._validate import positive
+from .controllers.ctc import ctc_roots
 from .errors import HybridCtlError, ParameterError
 
 CASES = ("ctc", "hybrid_paper", "hybrid_designed", "hybrid_boundary", "floor", "ctc_on_ref",
          "hybrid_designed_on_ref")
 HYBRID_CASES = ("hybrid_paper", "hybrid_designed", "hybrid_boundary", "hybrid_designed_on_ref")
-#: The designed configuration with the other selection rules for P (DESIGN.md §2.8), reported in report.md.
+#: The designed configuration with the other selection rules for P, reported in report.md
+#: (docs/design.md#33-selection-rule-for-p).
 P_RULES = {"hybrid_designed_margin": "margin", "hybrid_designed_boundary": "boundary"}
 PAPER_TABLE1 = {"ctc": [5.2152, 10.0253], "proposed": [3.5464, 6.8693]}
 Q0 = (2.0, 2.0)  # [rad] the paper's initial configuration
@@ -389,12 +391,21 @@ def _gap_paragraph(table) -> str:
     if "floor" in c and "ctc" in c:
         rf = np.array(c["floor"]["L2"]) / np.array(c["ctc"]["L2"])
         parts.append(f"against a floor of {rf[0]:.3f} / {rf[1]:.3f} that no compensator can beat "
-                     "from this initial state (DESIGN.md §2.9). ")
+                     "from this initial state (docs/design.md#27-the-floor-what-any-compensator-can-gain). ")
     if "ctc_on_ref" in c and "hybrid_designed_on_ref" in c:
         ro = np.array(c["hybrid_designed_on_ref"]["L2"]) / np.array(c["ctc_on_ref"]["L2"])
         parts.append(f"Started on the reference, where the model error is all there is to compensate, the "
                      f"designed hybrid reaches {ro[0]:.3f} / {ro[1]:.3f} of CTC's L2.")
     return "".join(parts)
+
+
+def _inertia_ratio() -> float:
+    """Largest eigenvalue of M0⁻¹ M at q(0): how much heavier the actual arm is than the nominal one."""
+    exp = _setup()
+    q = np.array(Q0)
+    M0 = exp.nominal.mass_matrix(q)
+    M = exp.actual.mass_matrix(q)
+    return float(np.max(np.linalg.eigvals(np.linalg.solve(M0, M)).real))
 
 
 def _hinf_md(hinf, records, T) -> str:
@@ -421,8 +432,8 @@ def _hinf_md(hinf, records, T) -> str:
             f"For the designed configuration, P satisfies (17) (residual {designed['residual_17']:.3g}) and the "
             f"bound holds with room ({designed['lhs']:.1f} ≤ {designed['rhs']:.1f}); but the bound is dominated by "
             "x(0)ᵀPx(0), and the premises of Theorem 1 are not all met: the designed uncertainty structure "
-            "covers a 10 % relative inertia error, while the actual arm has 2.88× the nominal inertia, so "
-            "the inequality is observed, not guaranteed. ")
+            f"covers a 10 % relative inertia error, while the actual arm has {_inertia_ratio():.3g}× the nominal "
+            "inertia (largest eigenvalue of M0⁻¹M at q(0)), so the inequality is observed, not guaranteed. ")
     if paper:
         para.append(
             f"With the printed parameters the residual of (17) is {paper['residual_17']:.4g} > 0: the printed P "
@@ -481,7 +492,7 @@ def _report_md(table, records, T) -> str:
         lines.append(f"| `{name}` | {v['L2'][0]:.4f} | {v['L2'][1]:.4f} | {spread} | "
                      f"{v['max_abs_torque'][0]:.0f}, {v['max_abs_torque'][1]:.0f} | {v['wall_time']:.2f} |")
     if "p_selection" in table:
-        lines += ["", "## The selection rule for P (DESIGN.md §2.8)", "",
+        lines += ["", "## The selection rule for P (docs/design.md#33-selection-rule-for-p)", "",
                   "(17) leaves P free; P sets the sliding dynamics ė = −S_v⁻¹S_e e that the switching terms "
                   "enforce. The designed configuration with each rule of `design_hinf` (seed 0, T as above):", "",
                   "| objective | sliding rate [1/s] | (17) residual | L2(e1) | L2(e2) |", "|---|---|---|---|---|"]
@@ -489,7 +500,8 @@ def _report_md(table, records, T) -> str:
             lines.append(f"| {rule} | {row['sliding_rate'][0]:.3f} | {row['residual_17']:.3g} | "
                          f"{row['L2'][0]:.4f} | {row['L2'][1]:.4f} |")
         lines.append("")
-        lines.append("CTC's slow pole is 2.087 1/s: a slower sliding surface holds the initial error back.")
+        slow = float(ctc_roots(100.0, 50.0)[1].real)
+        lines.append(f"CTC's slow pole is {slow:.4g} 1/s: a slower sliding surface holds the initial error back.")
     lines += ["", _gap_paragraph(table), ""]
     return "\n".join(lines)
 

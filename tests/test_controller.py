@@ -127,7 +127,7 @@ def test_designed_beats_ctc_on_paper_case(two_link, paper_case):
     period-limited boundary layer became the default, the designed configuration switched with sgn:
     [0.1943, 0.3889] rad (0.797 / 0.9948) at 659x CTC's chattering. The floor (CTC on the exact model)
     is [0.1915, 0.3726]: the initial-error transient dominates L2, so at most 4.7 % is left to gain on
-    joint 2 (DESIGN.md §2.9); the margin there is real but thin.
+    joint 2 (docs/design.md#27-the-floor-what-any-compensator-can-gain); the margin there is real but thin.
     """
     actual, ref, dist = paper_case
     ctc = hc.simulate(actual, hc.ComputedTorque(two_link), ref, T=10.0, q0=[2.0, 2.0], disturbance=dist)

@@ -280,7 +280,9 @@ def designed_config(robot, Kp=CTC_KP, Kv=CTC_KV, torque_scale=None, reference=No
       and the Riccati boundary 1.28 rad/s for the two-link, against 2.09).
     * **Uncertainty structure** D = [0; I_n], E_a = α [Kp, Kv], E_b = α I_n (k = n, one F block per
       joint): by Sect. 3, ΔA = [0; M⁻¹ΔM Kp, M⁻¹(ΔM Kv − ΔC)] and ΔB = [0; −M⁻¹ΔM], so this
-      structure covers a relative inertia error ‖M⁻¹ΔM‖ ≤ α (ΔC neglected) with F = −M⁻¹ΔM/α.
+      structure covers a relative inertia error ‖M⁻¹ΔM‖ ≤ α (ΔC neglected): ΔA = D F E_a with
+      F = M⁻¹ΔM/α, and ΔB = D F' E_b with F' = −F (the proof bounds the A and B cross terms
+      separately, and (17) contains E_a, E_b only as E_aᵀE_a, E_bᵀE_b, so the sign is immaterial).
       α = 0.1 with γ = 0.4 is feasible for the paper's gains; the printed structure (D = 5, E_a = 10)
       is not feasible for any P (Sect. 4.1). The large model errors the arm actually has are
       left to the network and the variable-structure terms, as in the paper's argument.
@@ -407,6 +409,10 @@ class HybridController(ControllerBase):
     config:
         A :class:`HybridConfig` (from :func:`designed_config` or :func:`paper_config`). Default
         ``designed_config(robot, **overrides)``.
+    certificate:
+        A :class:`~hybridctl.certify.Certificate`: the controller runs with its gains, uncertainty
+        structure, verified P and sgn switching (Theorem 1 assumes sgn), so (24) holds with its ρ on
+        the plants and the error box it certifies.
     **overrides:
         Without ``config``: keywords of :func:`designed_config` (the fields below), from which the
         other defaults are derived. With ``config``: fields replaced as given
@@ -466,7 +472,11 @@ class HybridController(ControllerBase):
 
     name = "hybrid"
 
-    def __init__(self, robot, config: HybridConfig | None = None, **overrides):
+    def __init__(self, robot, config: HybridConfig | None = None, *, certificate=None, **overrides):
+        if certificate is not None:  # its gains, structure, P and sgn switching; explicit overrides win
+            if config is not None:
+                raise ParameterError("give a config or a certificate, not both")
+            overrides = {**certificate.controller_keywords(), **overrides}
         if config is None:
             config = designed_config(robot, **overrides)
         elif overrides:

@@ -80,14 +80,45 @@ def _add_plant_arguments(p, *, unmodelled: bool) -> None:
                        "(default: 1 for pinocchio, 10 for mujoco)")
 
 
+RUN_EPILOG = """\
+defaults:
+  robot        a preset (hc.presets) by name, else any example-robot-data name: a generic preset is derived
+               from the model (SRDF home posture; reference inside the position and velocity limits)
+  perturbation the actual arm has each link mass scaled by U(0.8, 1.2), each CoM shifted by U(-5, 5) mm per
+               axis, seeded by --seed, and (presets only) a payload of 20 % of the rated payload at the end
+               effector; two_link: the paper's masses x2, lengths x1.2
+  disturbance  tau_d,j = +/-0.05 T_j exp(-t), T_j the torque the reference needs on the nominal model (signs
+               alternating by joint); two_link: the paper's [5 e^-t, -5 e^-t]; --disturbance none turns it off
+  controllers  their own default rules, sized from the nominal model and the control period (nothing per robot)
+"""
+
+
+def _add_model_arguments(p) -> None:
+    g = p.add_argument_group("model")
+    g.add_argument("--srdf", help="with --urdf: SRDF for the home posture (and armature)")
+    g.add_argument("--lock", default="", metavar="JOINT,...", help="joints to lock at the home posture")
+    g.add_argument("--lock-grippers", action="store_true", help="lock gripper and finger joints: mimic joints, "
+                   "names like finger/gripper/hand/thumb, and the SRDF's hand/gripper groups")
+    g.add_argument("--gravity", type=float, default=None, help="gravity magnitude [m/s²] along -z "
+                   "(default 9.81; two_link 9.8)")
+    g.add_argument("--floating-base", choices=("error", "fix"), default=None,
+                   help="fix: bolt a floating-base robot to the world (default: refuse it)")
+
+
 def _add_run(sub) -> None:
-    p = sub.add_parser("run", help="simulate a preset or URDF with a controller")
+    import argparse
+
+    p = sub.add_parser("run", help="simulate a preset, any example-robot-data robot or a URDF with a controller",
+                       epilog=RUN_EPILOG, formatter_class=argparse.RawDescriptionHelpFormatter)
     g = p.add_mutually_exclusive_group(required=True)
-    g.add_argument("--robot", help="preset name (see hc.presets)")
+    g.add_argument("--robot", help="preset name (see hc.presets) or any example-robot-data name")
     g.add_argument("--urdf", help="nominal URDF path")
+    _add_model_arguments(p)
     p.add_argument("--actual", help="actual (plant) URDF path, same joints as the nominal")
     p.add_argument("--perturb", help="perturbation of the nominal: mass=1.2,length=1.0,payload=2.0@frame,"
-                                     "spread=0.2,com=0.01,seed=0")
+                                     "spread=0.2,com=0.01,seed=0 (default: see below)")
+    p.add_argument("--disturbance", choices=("default", "none"), default="default",
+                   help="the external torque disturbance (default: see below)")
     p.add_argument("--controller", default="hybrid", choices=CONTROLLERS, help="controller (default hybrid)")
     p.add_argument("--duration", type=float, default=None, help="horizon [s] (default: the preset's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the perturbation and the network")
@@ -106,7 +137,9 @@ def _cmd_run(args) -> int:
     r, _ = run(robot=args.robot, urdf=args.urdf, actual_urdf=args.actual, perturb_spec=args.perturb,
                controller=args.controller, duration=args.duration, seed=args.seed, out=args.out, dt=args.dt,
                torque_limits=False if args.no_limits else None, viz=viz, plant=args.plant,
-               unmodelled=args.unmodelled, substeps=args.substeps)
+               unmodelled=args.unmodelled, substeps=args.substeps, srdf=args.srdf, lock=args.lock,
+               lock_grippers=args.lock_grippers, gravity=args.gravity, disturbance=args.disturbance,
+               floating_base=args.floating_base)
     if viz and viz.get("live") is not None:
         if args.no_wait:
             viz["live"].viewer.close()

@@ -16,12 +16,17 @@ parameters, a disturbance, and whether torques are clamped to the URDF effort li
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Mapping
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
-from .errors import ModelNotFoundError
+from .errors import ModelNotFoundError, ParameterError
+
+#: The values of ``Preset.disturbance_kind`` (``hybridctl run --disturbance``).
+DISTURBANCES = ("default", "none")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +79,13 @@ class Preset:
         True for the paper's two-link arm (its own reference, perturbation and disturbance).
     notes:
         Free text: sources and choices.
+    srdf:
+        An SRDF for a URDF-path robot (home posture and, for rotor parameters, armature); "" for none
+        (example-robot-data names find their own).
+    floating_base:
+        ``"error"`` or ``"fix"`` (see :func:`~hybridctl.load_model`).
+    disturbance_kind:
+        ``"default"`` (the decaying τ_d below, or the paper's for two_link) or ``"none"``.
     """
 
     name: str
@@ -99,6 +111,9 @@ class Preset:
     T: float = 10.0
     paper: bool = False
     notes: str = ""
+    srdf: str = ""
+    floating_base: str = "error"
+    disturbance_kind: str = "default"
 
     # -- builders -----------------------------------------------------------------------------------------
     def nominal(self, *, load_geometry: bool = False):
@@ -174,6 +189,10 @@ class Preset:
         """The default disturbance: τ_d = ±f·T_j·e^{−t} (the paper's form, scaled per joint by the torque scale)."""
         from .disturbances import Decaying, paper_two_link
 
+        if self.disturbance_kind not in DISTURBANCES:
+            raise ParameterError(f"disturbance must be one of {DISTURBANCES}, got {self.disturbance_kind!r}")
+        if self.disturbance_kind == "none":
+            return None
         if self.paper:
             return paper_two_link()
         model = model or self.nominal()
@@ -187,16 +206,11 @@ class Preset:
         What the reference needs; the hybrid controller's bounds are sized from it (a priori: it
         uses the nominal model and the reference only, never the perturbed arm).
         """
-        import pinocchio as pin
+        from .controllers.sizing import reference_torque_scale
 
         model = model or self.nominal()
         ref = self.reference(model) if reference is None else reference
-        m, d = model.model, model.create_data()
-        T = np.zeros(model.nv)
-        for t in np.arange(0.0, self.T + 1e-9, 0.05):
-            q, v, a = ref(float(t))
-            T = np.maximum(T, np.abs(pin.rnea(m, d, q, v, a)))
-        return np.maximum(T, 0.02 * float(T.max()))
+        return reference_torque_scale(model, ref, horizon=self.T)
 
     def controller_params(self, torque_scale=None) -> dict:
         """Keywords each controller gets from this preset, ``{name: {...}}`` (see Experiment.controller_params).
@@ -269,10 +283,15 @@ class Preset:
 
 @lru_cache(maxsize=32)
 def _nominal(preset: Preset, load_geometry: bool):
-    from .models import load_model
+    from .models import build_from_urdf, load_model
 
+    if preset.srdf:
+        path = Path(preset.robot)
+        return build_from_urdf(path, package_dirs=(str(path.parent),), lock_joints=preset.lock_joints,
+                               gravity=preset.gravity, load_geometry=load_geometry, srdf=f"{preset.srdf}#",
+                               floating_base=preset.floating_base)
     return load_model(preset.robot, lock_joints=preset.lock_joints, gravity=preset.gravity,
-                      load_geometry=load_geometry)
+                      load_geometry=load_geometry, floating_base=preset.floating_base)
 
 
 _PRESETS = {
@@ -327,4 +346,133 @@ class _Registry(Mapping):
 
 presets = _Registry()
 
-__all__ = ["Preset", "presets"]
+
+# -- any robot --------------------------------------------------------------------------------------------
+#: Joint names that belong to a gripper or a hand (``--lock-grippers``), matched case-insensitively.
+GRIPPER_PATTERN = re.compile(r"finger|gripper|hand|thumb|index|middle|ring|pinky|little|palm|knuckle|claw|jaw"
+                             r"|_tip|eef_joint", re.IGNORECASE)
+_MOVABLE = ("revolute", "continuous", "prismatic")
+
+
+def _urdf_facts(robot: str, urdf: str | None = None):
+    """(URDF path, SRDF path or "", joint facts) of an example-robot-data name or a URDF path."""
+    from .models import _read_urdf_facts, _resolve_source
+
+    src = _resolve_source(urdf or robot)
+    return src.urdf, src.srdf.partition("#")[0], _read_urdf_facts(src.urdf).joints
+
+
+def _srdf_group_joints(srdf: str) -> set[str]:
+    """Joints of the SRDF groups whose name looks like a gripper or hand (``<group name="...hand..."``)."""
+    if not srdf or not Path(srdf).is_file():
+        return set()
+    from lxml import etree
+
+    try:
+        root = etree.parse(srdf).getroot()
+    except (etree.XMLSyntaxError, OSError):
+        return set()
+    return {j.get("name") for g in root.iterfind("group") if GRIPPER_PATTERN.search(g.get("name", ""))
+            for j in g.iterfind("joint") if j.get("name")}
+
+
+def gripper_joints(robot: str, *, urdf: str | None = None, srdf: str | None = None) -> tuple[str, ...]:
+    """The movable joints of a gripper or hand: mimic joints and the joints they mimic, names matching
+    :data:`GRIPPER_PATTERN`, the joints of gripper/hand groups of the SRDF, and every movable joint
+    below any of those. ``robot``: an example-robot-data name, or a URDF path (then ``urdf`` is unused)."""
+    path, own_srdf, joints = _urdf_facts(robot, urdf)
+    movable = [j for j in joints if j.type in _MOVABLE]
+    hit = {j.name for j in movable if j.mimic is not None or GRIPPER_PATTERN.search(j.name)}
+    hit |= {j.mimic for j in movable if j.mimic is not None}
+    hit |= _srdf_group_joints(srdf if srdf is not None else own_srdf)
+    below = {j.child for j in joints if j.name in hit}
+    grew = True
+    while grew:  # the subtree under a gripper joint is part of the gripper
+        grew = False
+        for j in joints:
+            if j.parent in below and j.child not in below:
+                below.add(j.child)
+                grew = True
+            if j.parent in below and j.type in _MOVABLE and j.name not in hit:
+                hit.add(j.name)
+                grew = True
+    return tuple(j.name for j in movable if j.name in hit)
+
+
+def arm_chains(robot: str, *, urdf: str | None = None, exclude=()) -> list[tuple[str, ...]]:
+    """Serial chains of movable joints from the root to each leaf, gripper joints and ``exclude`` left out,
+    longest first (ties in URDF order), duplicates and chains contained in another removed."""
+    path, _, joints = _urdf_facts(robot, urdf)
+    skip = set(exclude)
+    by_child = {j.child: j for j in joints}
+    parents = {j.parent for j in joints}
+    chains = []
+    for leaf in [j.child for j in joints if j.child not in parents]:
+        chain, link = [], leaf
+        while link in by_child:
+            j = by_child[link]
+            if j.type in _MOVABLE and j.name not in skip:
+                chain.append(j.name)
+            link = j.parent
+        if chain:
+            chains.append(tuple(reversed(chain)))
+    out: list[tuple[str, ...]] = []
+    for c in sorted(dict.fromkeys(chains), key=len, reverse=True):
+        if not any(set(c) <= set(o) for o in out):
+            out.append(c)
+    return out
+
+
+def generic_preset(robot: str, *, srdf: str | None = None, lock_joints=(), lock_grippers: bool = False,
+                   chain: tuple[str, ...] | None = None, gravity=None, floating_base: str = "error") -> Preset:
+    """A :class:`Preset` for any example-robot-data name or URDF path, derived from the model alone.
+
+    Generic defaults: the joints in ``lock_joints`` (plus, with ``lock_grippers``, :func:`gripper_joints`;
+    with ``chain``, every movable joint not in it) locked at the home posture (SRDF, else neutral); the
+    default perturbation (±20 % link masses, ±5 mm CoM, no payload: the rated payload is unknown); the
+    sum-of-sines reference inside the position and velocity limits; CTC gains 100, 50; the controllers'
+    own default rules (nothing tuned per robot); the decaying disturbance of 5 % of the torque scale; torques
+    clamped to the effort limits. ``ee_frame`` is the last frame of the model.
+    """
+    from .models import load_model
+
+    is_path = Path(str(robot)).suffix.lower() in (".urdf", ".xml") or "/" in str(robot)
+    locked = list(lock_joints)
+    if lock_grippers:
+        locked += [j for j in gripper_joints(robot, srdf=srdf) if j not in locked]
+    if chain is not None:
+        _, _, joints = _urdf_facts(robot)
+        locked += [j.name for j in joints if j.type in _MOVABLE and j.name not in chain and j.name not in locked]
+    name = Path(str(robot)).stem if is_path else str(robot)
+    target = str(Path(str(robot)).resolve()) if is_path else str(robot)
+    preset = Preset(name=name, robot=target, lock_joints=tuple(locked), rated_payload=0.0, gravity=gravity,
+                    srdf=str(Path(srdf).resolve()) if srdf else "", floating_base=floating_base,
+                    notes=f"generic preset derived from {robot}")
+    nominal = preset.nominal() if preset.srdf else load_model(
+        target, lock_joints=preset.lock_joints, gravity=gravity, load_geometry=False, floating_base=floating_base)
+    return dataclasses.replace(preset, ee_frame=nominal.model.frames[len(nominal.model.frames) - 1].name)
+
+
+def preset_for(robot: str, **options) -> Preset:
+    """``hc.presets[robot]`` where a preset exists (``options`` then may only change gravity, the
+    disturbance and the locked joints), else :func:`generic_preset` (``robot``: any example-robot-data name
+    or a URDF path)."""
+    disturbance = options.pop("disturbance", None)
+    if robot in _PRESETS and not any(options.get(k) for k in ("srdf", "chain", "floating_base")):
+        p = _PRESETS[robot]
+        extra = list(options.get("lock_joints", ()))
+        if options.get("lock_grippers"):
+            extra += gripper_joints(p.robot) if p.robot != "two_link" else []
+        changes = {"lock_joints": tuple(dict.fromkeys([*p.lock_joints, *extra]))}
+        if options.get("gravity") is not None:
+            changes["gravity"] = options["gravity"]
+    else:
+        options = {k: v for k, v in options.items() if v is not None}
+        p = generic_preset(robot, **options)
+        changes = {}
+    if disturbance is not None:
+        changes["disturbance_kind"] = disturbance
+    return dataclasses.replace(p, **changes) if changes else p
+
+__all__ = ["Preset", "presets", "generic_preset", "preset_for", "gripper_joints", "arm_chains", "GRIPPER_PATTERN",
+           "DISTURBANCES"]

@@ -51,15 +51,27 @@ def _number(text: str, name: str) -> float:
         raise ParameterError(f"--perturb {name} must be a number, got {text!r}") from None
 
 
-def custom_preset(urdf: str, *, gravity=None):
-    """A Preset for an arbitrary URDF: generic reference, no payload, effort limits from the URDF."""
-    from .models import load_model
-    from .presets import Preset
+def custom_preset(urdf: str, *, gravity=None, **options):
+    """A Preset for an arbitrary URDF (:func:`hybridctl.presets.generic_preset`)."""
+    from .presets import generic_preset
 
-    robot = load_model(urdf, load_geometry=False, gravity=gravity)
-    ee = robot.model.frames[len(robot.model.frames) - 1].name
-    return Preset(name=robot.name, robot=str(Path(urdf).resolve()), ee_frame=ee, rated_payload=0.0,
-                  gravity=gravity, notes=f"custom URDF {urdf}")
+    return generic_preset(urdf, gravity=gravity, **options)
+
+
+def _preset(robot, urdf, *, srdf=None, lock=(), lock_grippers=False, gravity=None, disturbance=None,
+            floating_base=None):
+    """The preset of a run: a curated one by name, else one derived from the model (any example-robot-data
+    name, or a URDF with an optional SRDF)."""
+    from .presets import preset_for
+
+    if (robot is None) == (urdf is None):
+        raise ParameterError("give exactly one of --robot NAME or --urdf PATH")
+    if srdf and robot is not None:
+        raise ParameterError("--srdf goes with --urdf (an example-robot-data robot brings its own SRDF)")
+    if isinstance(lock, str):
+        lock = [j.strip() for j in lock.split(",") if j.strip()]
+    return preset_for(robot or urdf, srdf=srdf, lock_joints=tuple(lock), lock_grippers=lock_grippers,
+                      gravity=gravity, disturbance=disturbance, floating_base=floating_base)
 
 
 def _actual_arm(preset, nominal, actual_urdf, perturb_spec, load_geometry: bool):
@@ -87,20 +99,26 @@ def _actual_arm(preset, nominal, actual_urdf, perturb_spec, load_geometry: bool)
 def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str | None = None,
         perturb_spec: str | None = None, controller: str = "hybrid", duration: float | None = None,
         seed: int = 0, out=None, dt: float = 1e-3, torque_limits: bool | None = None, viz=False,
-        plant: str = "pinocchio", unmodelled=None, substeps: int | None = None, log=print):
+        plant: str = "pinocchio", unmodelled=None, substeps: int | None = None, srdf: str | None = None,
+        lock=(), lock_grippers: bool = False, gravity=None, disturbance: str | None = None,
+        floating_base: str | None = None, log=print):
     """Run one simulation; returns (SimResult, summary dict). Writes into ``out`` when given.
+
+    ``robot``: a preset name or any example-robot-data name (a generic preset is derived from the
+    model, :func:`hybridctl.presets.generic_preset`); ``urdf``: a URDF path, with an optional ``srdf``
+    (home posture, armature). ``lock``: joints to lock (names, or one comma-separated string);
+    ``lock_grippers``: also lock :func:`~hybridctl.presets.gripper_joints`; ``gravity`` [m/s²];
+    ``disturbance``: ``"default"`` or ``"none"``; ``floating_base``: ``"fix"`` bolts a floating base.
 
     ``plant`` names the simulator (:data:`hybridctl.plants.REGISTRY`), ``unmodelled`` the joint damping,
     armature and friction only the plant has (a dict or ``"damping=0.5,friction=1.0"``), ``substeps`` its
     integration steps per control period.
     """
     from .plots import plot_tracking
-    from .presets import presets
     from .trajectories import check_limits
 
-    if (robot is None) == (urdf is None):
-        raise ParameterError("give exactly one of --robot NAME or --urdf PATH")
-    preset = presets[robot] if robot else custom_preset(urdf)
+    preset = _preset(robot, urdf, srdf=srdf, lock=lock, lock_grippers=lock_grippers, gravity=gravity,
+                     disturbance=disturbance, floating_base=floating_base)
     load_geometry = bool(viz)
     nominal = preset.nominal(load_geometry=load_geometry)
     act = _actual_arm(preset, nominal, actual_urdf, perturb_spec, load_geometry)
@@ -136,7 +154,8 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
         plot_tracking(r, out / "plot.png", title=f"{preset.name}: {controller}")
         (out / "summary.json").write_text(json.dumps(summary, indent=2, default=str))
     log(f"{preset.name} / {controller}: L2 = {np.array2string(np.array(summary['L2']), precision=4)} rad, "
-        f"max|e| = {max(summary['max_abs_error']):.4f} rad, wall {wall:.2f} s"
+        f"max|e| = {max(summary['max_abs_error']):.4f} rad, chattering {sum(summary['chattering']):.4g} N·m/s, "
+        f"saturated periods {int(sum(summary['saturated_periods']))}, wall {wall:.2f} s"
         + (f", DIVERGED at t = {r.divergence['time']:.3f} s" if r.diverged else ""))
     return r, summary
 

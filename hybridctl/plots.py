@@ -71,22 +71,47 @@ def plot_tracking(result, path, *, title: str | None = None, joint_names=None) -
     return _save(fig, path, title)
 
 
+def switching(y: np.ndarray) -> bool:
+    """True when ``y`` (N,) chatters: its mean |Δy| per period exceeds 2 % of its range (sgn switching does)."""
+    y = np.asarray(y, dtype=float)
+    span = float(np.ptp(y)) if len(y) > 1 else 0.0
+    return span > 0 and float(np.mean(np.abs(np.diff(y)))) > 0.02 * span
+
+
+def _trace(ax, t, y, label, *, windows: int = 400, **style) -> None:
+    """A line, or, for a switching signal, its min–max envelope over ``windows`` windows (readable at any rate)."""
+    if not switching(y) or len(y) < 4 * windows:
+        ax.plot(t, y, label=label, **style)
+        return
+    parts = np.array_split(np.arange(len(y)), windows)
+    y = np.asarray(y, dtype=float)
+    tc = np.array([t[i[0]] for i in parts] + [t[-1]])
+    lo = np.array([y[i].min() for i in parts] + [y[parts[-1]].min()])
+    hi = np.array([y[i].max() for i in parts] + [y[parts[-1]].max()])
+    line = ax.plot(tc, 0.5 * (lo + hi), label=f"{label} (switching: min–max envelope)", **style)[0]
+    ax.fill_between(tc, lo, hi, color=line.get_color(), alpha=0.2, lw=0)
+
+
 def plot_parts(result, path, *, title: str | None = None) -> Path:
-    """τ and its parts per joint (one row each, n ≤ 3 columns shown), and ‖W‖_F over time."""
+    """τ and its parts per joint (one row each, n ≤ 3 columns shown), and ‖W‖_F over time.
+
+    A part that switches at the control rate (:func:`switching`, e.g. sgn in u_s, u_w) is drawn as its
+    mean with a min–max envelope, so that it does not paint over the other parts.
+    """
     n = result.v.shape[1]
     shown = min(n, 3)
     names = result.meta.get("dof_names") or [f"joint {i + 1}" for i in range(n)]
     tt = result.t[:-1]
-    fig, axes = plt.subplots(shown + 1, 1, figsize=(10, 2.6 * (shown + 1)), sharex=True, squeeze=False)
+    fig, axes = plt.subplots(shown + 1, 1, figsize=(13, 2.6 * (shown + 1)), sharex=True, squeeze=False)
     for i in range(shown):
         ax = axes[i, 0]
-        ax.plot(tt, result.tau[:, i], color="k", lw=1.2, label="τ (total)")
+        _trace(ax, tt, result.tau[:, i], "τ (total)", color="k", lw=1.2)
         for name in PART_ORDER:
             if name in result.parts:
-                ax.plot(tt, result.parts[name][:, i], lw=0.7, label=PART_LABEL[name])
+                _trace(ax, tt, result.parts[name][:, i], PART_LABEL[name], lw=0.7)
         ax.set_ylabel(f"{names[i]} [N·m]")
         ax.grid(True, alpha=0.3)
-        ax.legend(loc="upper right", fontsize=7, ncol=3)
+        ax.legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize=7)
     ax = axes[shown, 0]
     if "W_norm" in result.signals:
         ax.plot(tt, result.signals["W_norm"], color="tab:purple")
@@ -112,4 +137,4 @@ def plot_comparison(results: dict, path, *, title: str | None = None) -> Path:
     return _save(fig, path, title)
 
 
-__all__ = ["plot_tracking", "plot_parts", "plot_comparison"]
+__all__ = ["plot_tracking", "plot_parts", "plot_comparison", "switching"]

@@ -325,16 +325,19 @@ def _table_md(table, results) -> str:
         f"Horizon T = {T:g} s, radians, control period 1 ms, RK4 plant with zero-order hold, seed 0. "
         "The paper states neither T, nor the units, nor the integration scheme.",
         "",
-        "| case | L2(e1) | L2(e2) | ratio to CTC (e1, e2) |",
-        "|---|---|---|---|",
+        "| case | L2(e1) | L2(e2) | ratio to CTC (e1, e2) | chattering [N·m/s] (× CTC) |",
+        "|---|---|---|---|---|",
     ]
     ctc = c.get("ctc", {}).get("L2")
+    ch_ctc = sum(c.get("ctc", {}).get("chattering", [])) or None  # mean |Δτ|/dt summed over joints
     for name in CASES:
         if name not in c:
             continue
         v = c[name]["L2"]
         ratio = f"{v[0] / ctc[0]:.3f}, {v[1] / ctc[1]:.3f}" if ctc else "—"
-        lines.append(f"| `{name}` | {v[0]:.4f} | {v[1]:.4f} | {ratio} |")
+        ch = sum(c[name].get("chattering", [float("nan")]))
+        lines.append(f"| `{name}` | {v[0]:.4f} | {v[1]:.4f} | {ratio} | {ch:.4g}"
+                     + (f" (×{ch / ch_ctc:.3g})" if ch_ctc else "") + " |")
     p = table["paper"]
     lines += [
         f"| paper: CTC | {p['ctc'][0]:.4f} | {p['ctc'][1]:.4f} | 1, 1 |",

@@ -149,10 +149,15 @@ class Preset:
 
     def home(self, robot=None) -> np.ndarray:
         """The reference's centre: the SRDF posture, moved at least 10 % of the range inside each
-        joint's limits (an angle outside them is first wrapped by 2π), shape (nq,)."""
+        joint's limits (an angle outside them is first wrapped by 2π), shape (nq,).
+
+        Where holding that posture against gravity alone takes more than half a joint's effort limit
+        (Baxter's SRDF posture holds the arm out horizontally: 56 N·m on a 50 N·m shoulder), the
+        configuration of least max_j |G0_j(q)| / limit_j among 256 seeded samples inside the limits is
+        used instead, so that the reference is feasible."""
         robot = robot or self.nominal()
         m = robot.model
-        q = np.array(robot.q_home, dtype=float)
+        q = _feasible_posture(robot, np.array(robot.q_home, dtype=float))
         for jid in range(1, m.njoints):
             j = m.joints[jid]
             if j.nq == 1 and j.nv == 1:
@@ -279,6 +284,29 @@ class Preset:
             torque_limits=self.torque_limits if torque_limits is None else torque_limits, plant=plant,
             plant_options={k: v for k, v in (("unmodelled", unmodelled), ("substeps", substeps)) if v is not None},
             meta={"preset": self.name, "seed": seed})
+
+
+def _feasible_posture(robot, q: np.ndarray) -> np.ndarray:
+    """``q``, or the sampled configuration of least gravity load where ``q`` needs > 50 % of an effort limit."""
+    import pinocchio as pin
+
+    from .controllers.sizing import sample_configurations
+
+    lim = np.asarray(robot.effort_limit, dtype=float)
+    if not np.any(np.isfinite(lim)):
+        return q
+    m, d = robot.model, robot.model.createData()
+
+    def load(x):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return float(np.nanmax(np.where(np.isfinite(lim), np.abs(pin.computeGeneralizedGravity(m, d, x)) / lim,
+                                            0.0)))
+
+    if load(q) <= 0.5:
+        return q
+    candidates = sample_configurations(robot, 256, np.random.default_rng(0))
+    best = min(candidates, key=load)
+    return best if load(best) < load(q) else q
 
 
 @lru_cache(maxsize=32)
@@ -427,7 +455,8 @@ def generic_preset(robot: str, *, srdf: str | None = None, lock_joints=(), lock_
                    chain: tuple[str, ...] | None = None, gravity=None, floating_base: str = "error") -> Preset:
     """A :class:`Preset` for any example-robot-data name or URDF path, derived from the model alone.
 
-    Generic defaults: the joints in ``lock_joints`` (plus, with ``lock_grippers``, :func:`gripper_joints`;
+    Generic defaults: the joints in ``lock_joints`` (plus, with ``lock_grippers``, :func:`gripper_joints`
+    unless they are every movable joint: a finger or a hand is then the robot itself;
     with ``chain``, every movable joint not in it) locked at the home posture (SRDF, else neutral); the
     default perturbation (±20 % link masses, ±5 mm CoM, no payload: the rated payload is unknown); the
     sum-of-sines reference inside the position and velocity limits; CTC gains 100, 50; the controllers'
@@ -439,7 +468,10 @@ def generic_preset(robot: str, *, srdf: str | None = None, lock_joints=(), lock_
     is_path = Path(str(robot)).suffix.lower() in (".urdf", ".xml") or "/" in str(robot)
     locked = list(lock_joints)
     if lock_grippers:
-        locked += [j for j in gripper_joints(robot, srdf=srdf) if j not in locked]
+        grippers = gripper_joints(robot, srdf=srdf)
+        _, _, joints = _urdf_facts(robot)
+        if any(j.type in _MOVABLE and j.name not in grippers for j in joints):  # a hand alone is not locked away
+            locked += [j for j in grippers if j not in locked]
     if chain is not None:
         _, _, joints = _urdf_facts(robot)
         locked += [j.name for j in joints if j.type in _MOVABLE and j.name not in chain and j.name not in locked]

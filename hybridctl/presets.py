@@ -316,7 +316,8 @@ def _nominal(preset: Preset, load_geometry: bool):
     if preset.srdf:
         path = Path(preset.robot)
         return build_from_urdf(path, package_dirs=(str(path.parent),), lock_joints=preset.lock_joints,
-                               gravity=preset.gravity, load_geometry=load_geometry, srdf=f"{preset.srdf}#",
+                               gravity=preset.gravity, load_geometry=load_geometry,
+                               srdf=f"{preset.srdf}#{_srdf_posture(preset.srdf)}",
                                floating_base=preset.floating_base)
     return load_model(preset.robot, lock_joints=preset.lock_joints, gravity=preset.gravity,
                       load_geometry=load_geometry, floating_base=preset.floating_base)
@@ -388,6 +389,21 @@ def _urdf_facts(robot: str, urdf: str | None = None):
 
     src = _resolve_source(urdf or robot)
     return src.urdf, src.srdf.partition("#")[0], _read_urdf_facts(src.urdf).joints
+
+
+#: Names of an SRDF posture to take as home, in order of preference (else the first one).
+POSTURES = ("default", "neutral", "home", "half_sitting", "standing", "ready", "zero")
+
+
+def _srdf_posture(srdf: str) -> str:
+    """The SRDF ``<group_state>`` to use as home (:data:`POSTURES`), "" when there is none."""
+    from lxml import etree
+
+    try:
+        names = [g.get("name") for g in etree.parse(srdf).getroot().iterfind("group_state")]
+    except (etree.XMLSyntaxError, OSError) as exc:
+        raise ModelNotFoundError(f"--srdf {srdf!r} is not a readable SRDF file: {exc}") from None
+    return next((p for p in POSTURES if p in names), names[0] if names else "")
 
 
 def _srdf_group_joints(srdf: str) -> set[str]:
@@ -495,7 +511,8 @@ def preset_for(robot: str, **options) -> Preset:
         extra = list(options.get("lock_joints", ()))
         if options.get("lock_grippers"):
             extra += gripper_joints(p.robot) if p.robot != "two_link" else []
-        changes = {"lock_joints": tuple(dict.fromkeys([*p.lock_joints, *extra]))}
+        locked = tuple(dict.fromkeys([*p.lock_joints, *extra]))
+        changes = {} if locked == p.lock_joints else {"lock_joints": locked}
         if options.get("gravity") is not None:
             changes["gravity"] = options["gravity"]
     else:

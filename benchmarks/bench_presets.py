@@ -1,54 +1,52 @@
-"""Every preset's default run, CTC and hybrid: accuracy, torque use and speed (the examples/README table).
+"""Every preset's default run with every controller: accuracy next to chattering, torque use, build and run time.
 
-Run by hand:  python benchmarks/bench_presets.py [--duration 10]
-Prints a Markdown table: L2 per joint, max |e|, max |τ| / effort limit, wall time and real-time factor
-of a run at 1 kHz, and the bare Pinocchio time of the same number of steps (4 aba + crba + nle).
+Run by hand:  python benchmarks/bench_presets.py [--duration 2] [--controllers ctc,hybrid,pd,smc,slotine_li]
+Prints a Markdown table (the examples/README table): per preset and controller, the worst joint's L2 and its
+ratio to CTC's, the chattering (mean |Δτ|/dt summed over joints) and its ratio to CTC's, the periods clamped at
+an effort limit, max |τ| / limit, the controller's build time and the run's wall time at 1 kHz.
 """
 
 from __future__ import annotations
 
 import argparse
 import time
+import warnings
 
 import numpy as np
-import pinocchio as pin
 
-import hybridctl as hc
+from hybridctl.metrics import chattering
 from hybridctl.presets import presets
 
 
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    p.add_argument("--duration", type=float, default=10.0)
+    p.add_argument("--duration", type=float, default=2.0)
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--controllers", default="ctc,hybrid,pd,smc,slotine_li")
     args = p.parse_args()
-    print(f"Default runs, {args.duration:g} s at 1 kHz, seed {args.seed}.\n")
-    print("| preset | controller | L2 per joint [rad] | max abs e [rad] | max abs τ / limit | wall [s] | RTF | "
-          "bare Pinocchio [s] |")
-    print("|---|---|---|---|---|---|---|---|")
+    names = [c for c in args.controllers.split(",") if c]
+    if names[0] != "ctc":
+        names = ["ctc", *[c for c in names if c != "ctc"]]
+    print(f"Default runs, {args.duration:g} s at 1 kHz, seed {args.seed}, no sensor noise.\n")
+    print("| preset | controller | worst-joint L2 [rad] | × CTC | chattering [N·m/s] | × CTC | clamped periods | "
+          "max abs τ / limit | build [s] | wall [s] |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
+    warnings.simplefilter("ignore")
     for name in presets:
-        pr = presets[name]
-        nom = pr.nominal()
-        act = pr.actual(args.seed)
-        ref, dist = pr.reference(nom), pr.disturbance(nom)
-        q0, v0 = pr.initial_state(nom)
-        m, d = act.model, act.model.createData()
-        t0 = time.perf_counter()
-        for _ in range(200):
-            for _ in range(4):
-                pin.aba(m, d, q0, v0, np.zeros(m.nv))
-            pin.crba(m, d, q0)
-            pin.nonLinearEffects(m, d, q0, v0)
-        bare = (time.perf_counter() - t0) / 200 * round(args.duration / 1e-3)
-        for c in ("ctc", "hybrid"):
-            r = hc.simulate(act, pr.controller(c, nom, seed=args.seed), ref, T=args.duration, q0=q0, v0=v0,
-                            disturbance=dist, torque_limits=None if pr.torque_limits else False, progress=False)
+        exp = presets[name].experiment(args.seed, T=args.duration)
+        base = None
+        for c in names:
+            t0 = time.perf_counter()
+            ctrl = exp.controller(c, seed=args.seed)
+            build = time.perf_counter() - t0
+            r = exp.run(ctrl, on_divergence="return", progress=False)
+            l2, ch = float(r.l2().max()), float(chattering(r.tau, exp.dt).sum())
+            base = base or (l2, ch)
             lim = r.saturation["limits"]
-            rel = np.abs(r.tau_cmd).max(0) / lim
-            rel_s = f"{np.nanmax(rel):.2f}" if np.any(np.isfinite(lim)) else "no limits"
-            l2 = ", ".join(f"{x:.4f}" for x in r.l2())
-            print(f"| {name} | {c} | {l2} | {r.max_abs_error().max():.4f} | {rel_s} | {r.meta['wall_time']:.2f} | "
-                  f"{r.meta['real_time_factor']:.1f} | {bare:.3f} |")
+            rel = f"{np.nanmax(np.abs(r.tau_cmd).max(0) / lim):.2f}" if np.any(np.isfinite(lim)) else "no limits"
+            print(f"| {name} | {c} | {l2:.3g} | {l2 / base[0]:.3g} | {ch:.4g} | {ch / base[1]:.3g} | "
+                  f"{int(r.saturation['count'].sum())} | {rel} | {build:.2f} | {r.meta['wall_time']:.2f} |"
+                  + (" diverged |" if r.diverged else ""), flush=True)
 
 
 if __name__ == "__main__":

@@ -20,7 +20,9 @@ Every parameter lives in a frozen :class:`HybridConfig`. Two configurations, bot
 
 ``designed_config(nominal, Kp, Kv)`` / ``HybridController(nominal)``
     The same law with every choice justified by the paper's own theory, for any n
-    (see :func:`designed_config` for each choice and its reason).
+    (see :func:`designed_config` for each choice and its reason): a boundary layer instead of sgn,
+    sized on the control period so that the torque does not chatter, and bounds and rates sized
+    from the nominal model's inverse dynamics inside the joint limits (or along ``reference=``).
 """
 
 from __future__ import annotations
@@ -330,6 +332,13 @@ def designed_config(robot, Kp=CTC_KP, Kv=CTC_KV, torque_scale=None, reference=No
     * ``reference`` (optional, ``ref(t) -> (q_d, v_d, a_d)``): size T, φ_op and the operating
       configurations from the motion to be tracked, sampled every 50 ms over 10 s.
     * A keyword given as None applies its rule.
+
+    When to override: give ``reference=`` when the motion is known (the bounds then fit it rather
+    than the whole joint range); ``torque_scale=`` when the URDF's inertias or effort limits are known
+    to be wrong; ``model_error=`` below 1 when the arm is known to within a smaller relative error (the
+    switching amplitude and the network's bounds shrink with it) or above 1 for a larger one;
+    ``dt=`` for another control period (the layer widens with it); ``switch="sign"`` only to study the
+    printed law, which chatters at the control rate.
 
     Parameters
     ----------

@@ -501,6 +501,18 @@ def generic_preset(robot: str, *, srdf: str | None = None, lock_joints=(), lock_
     return dataclasses.replace(preset, ee_frame=nominal.model.frames[len(nominal.model.frames) - 1].name)
 
 
+def _check_known(robot: str) -> None:
+    """ModelNotFoundError for a name that is neither a preset, a file, nor an example-robot-data robot."""
+    from .models import erd_robot_names
+
+    text = str(robot)
+    if Path(text).suffix.lower() in (".urdf", ".xml") or "/" in text or Path(text).exists():
+        return  # a path: load_model reports a missing file itself
+    if text not in erd_robot_names():
+        raise ModelNotFoundError(f"unknown robot {text!r}: valid presets are {sorted(_PRESETS)}, and any "
+                                 f"example-robot-data name: {', '.join(erd_robot_names())}")
+
+
 def preset_for(robot: str, **options) -> Preset:
     """``hc.presets[robot]`` where a preset exists (``options`` then may only change gravity, the
     disturbance and the locked joints), else :func:`generic_preset` (``robot``: any example-robot-data name
@@ -516,6 +528,7 @@ def preset_for(robot: str, **options) -> Preset:
         if options.get("gravity") is not None:
             changes["gravity"] = options["gravity"]
     else:
+        _check_known(robot)
         options = {k: v for k, v in options.items() if v is not None}
         p = generic_preset(robot, **options)
         changes = {}

@@ -176,7 +176,7 @@ def test_gripper_joints_and_generic_presets():
     tiago = preset_for("tiago", lock_grippers=True)
     assert not set(tiago.lock_joints) ^ set(gripper_joints("tiago"))
     assert tiago.nominal().nv == 48 - len(gripper_joints("tiago"))
-    with pytest.raises(hc.ModelNotFoundError, match="unknown robot 'ur100'"):
+    with pytest.raises(hc.ModelNotFoundError, match="unknown robot .ur100.: valid presets"):
         preset_for("ur100")
 
 

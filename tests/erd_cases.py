@@ -87,15 +87,21 @@ def fingerprint(exp) -> tuple:
     return tuple(np.round(np.nan_to_num(np.concatenate(parts), posinf=1e9, neginf=-1e9), 9).tolist())
 
 
-def run_case(case: Case, T: float = 1.0, seed: int = 0) -> dict:
-    """Load, perturb with the default spread, run CTC and the default hybrid for T at 1 kHz; the numbers."""
-    from hybridctl.metrics import chattering
+def prepare(case: Case, T: float = 1.0, seed: int = 0):
+    """Load the case (gripper joints locked), perturb it with the default spread: its Experiment."""
     from hybridctl.presets import generic_preset
 
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # ModelWarning of floating_base="fix", triangle warnings
         preset = generic_preset(case.robot, lock_grippers=True, chain=case.chain, floating_base=case.floating_base)
-        exp = preset.experiment(seed, T=T)
+        return preset.experiment(seed, T=T)
+
+
+def run_case(case: Case, T: float = 1.0, seed: int = 0, exp=None) -> dict:
+    """Run CTC and the default hybrid on the case for T at 1 kHz (``exp``: from :func:`prepare`); the numbers."""
+    from hybridctl.metrics import chattering
+
+    exp = prepare(case, T, seed) if exp is None else exp
     out = {"label": case.label, "n": exp.nominal.nv, "diverged": False, "fingerprint": fingerprint(exp)}
     lim = exp.nominal.effort_limit
     out["needed"] = needed_torque(exp)

@@ -11,7 +11,7 @@ the link or joint; two variants of one arm (same inertias, placements and limits
 from __future__ import annotations
 
 import pytest
-from erd_cases import erd_cases, run_case
+from erd_cases import erd_cases, fingerprint, prepare, run_case
 
 import hybridctl as hc
 
@@ -34,14 +34,15 @@ def test_cases_are_derived_from_the_package():
 def test_default_hybrid_on_every_erd_arm(case):
     """Loads (or is refused clearly), does not diverge, stays within the effort limits, hybrid L2 ≤ CTC's."""
     try:
-        row = run_case(case, T=1.0)
+        exp = prepare(case, T=1.0)
     except hc.HybridCtlError as exc:  # refused at load: the message names what is wrong
         assert isinstance(exc, hc.URDFError), exc
         assert any(w in str(exc) for w in ("link '", "joint '", "joints [")), exc  # names the culprit
         pytest.skip(f"refused at load: {type(exc).__name__}")
-    first = _SEEN.setdefault(row["fingerprint"], case.label)
+    first = _SEEN.setdefault(fingerprint(exp), case.label)
     if first != case.label:
         pytest.skip(f"the same arm as {first}")
+    row = run_case(case, exp=exp)
     assert not row["diverged"], row
     if row["feasible"]:
         assert not row["over_hybrid"] and row["clamped_hybrid"] == 0, row

@@ -65,8 +65,8 @@ class Preset:
     switch:
         Switching function of the hybrid's VSC terms ("sat": boundary layer, default width).
     disturbance_fraction:
-        Amplitude of the decaying disturbance τ_d = ±f·T_j·e^{−t} per joint, T_j the torque the
-        reference needs on the nominal model (:meth:`Preset.torque_scale`).
+        Amplitude of the decaying disturbance τ_d = ±f·N_j·e^{−t} per joint, N_j the torque the
+        reference needs on the nominal model at joint j (:meth:`Preset.disturbance`).
     terms:
         The hybrid controller's compensator terms (see HybridController).
     torque_limits:
@@ -190,8 +190,13 @@ class Preset:
             om = np.where(amp * om > vmax, vmax / np.maximum(amp, 1e-12), om)
         return amp, om
 
-    def disturbance(self, model=None, *, torque_scale=None):
-        """The default disturbance: τ_d = ±f·T_j·e^{−t} (the paper's form, scaled per joint by the torque scale)."""
+    def disturbance(self, model=None, *, torque_scale=None, reference=None):
+        """The default disturbance: τ_d,j = ±f·N_j·e^{−t} (the paper's form), N_j the torque joint j itself
+        needs along the reference (max |τ_j| by inverse dynamics of the nominal model, not floored: a light
+        wrist gets a disturbance in proportion to its own torque, not 5 % of 2 % of the shoulder's, which on
+        UR10's wrist 3 moved the joint by 0.97 rad L2 under CTC on the exact model); signs alternate by joint.
+        ``torque_scale`` is accepted for compatibility and unused. None with ``disturbance_kind="none"``."""
+        from .controllers.sizing import reference_torque_scale
         from .disturbances import Decaying, paper_two_link
 
         if self.disturbance_kind not in DISTURBANCES:
@@ -202,8 +207,9 @@ class Preset:
             return paper_two_link()
         model = model or self.nominal()
         sign = np.where(np.arange(model.nv) % 2 == 0, 1.0, -1.0)
-        scale = self.torque_scale(model) if torque_scale is None else torque_scale
-        return Decaying(self.disturbance_fraction * scale * sign, tau=1.0)
+        ref = self.reference(model) if reference is None else reference
+        need = reference_torque_scale(model, ref, horizon=self.T, floor=False)
+        return Decaying(self.disturbance_fraction * need * sign, tau=1.0)
 
     def torque_scale(self, model=None, *, reference=None) -> np.ndarray:
         """T_j = max over the reference of |τ_j| by inverse dynamics of the nominal model [N·m], (nv,).
@@ -279,7 +285,7 @@ class Preset:
             actual = self.actual(seed, load_geometry=load_geometry, **perturbation)
         return Experiment(
             name=self.name, nominal=nominal, actual=actual, reference=ref,
-            disturbance=self.disturbance(nominal, torque_scale=scale), q0=q0, v0=v0, torque_scale=scale,
+            disturbance=self.disturbance(nominal, reference=ref), q0=q0, v0=v0, torque_scale=scale,
             controller_params=self.controller_params(scale), T=self.T if T is None else T, dt=dt,
             torque_limits=self.torque_limits if torque_limits is None else torque_limits, plant=plant,
             plant_options={k: v for k, v in (("unmodelled", unmodelled), ("substeps", substeps)) if v is not None},

@@ -221,3 +221,17 @@ def test_run_help_names_the_defaults(capsys):
     for word in ("--srdf", "--lock", "--lock-grippers", "--gravity", "--disturbance", "U(0.8, 1.2)", "exp(-t)",
                  "example-robot-data"):
         assert word in text, word
+
+
+def test_default_disturbance_is_in_proportion_to_each_joints_need(ur5):
+    """τ_d,j(0) = ±0.05 max_t |τ_j(ref)| per joint (recomputed with rnea), so a light wrist is not swamped."""
+    p = preset_for("ur10")
+    nom = p.nominal()
+    ref = p.reference(nom)
+    m, d = nom.model, nom.model.createData()
+    need = np.max([np.abs(pin.rnea(m, d, *ref(t))) for t in np.arange(0, p.T + 1e-9, 0.05)], axis=0)
+    sign = np.where(np.arange(nom.nv) % 2 == 0, 1.0, -1.0)
+    np.testing.assert_allclose(p.disturbance(nom)(0.0), 0.05 * need * sign, rtol=1e-12)
+    exact = p.experiment(0, actual=nom, T=1.0)
+    r = exact.run(exact.controller("ctc"), progress=False)
+    assert r.l2()[-1] < 0.05, r.l2()  # wrist 3: 0.97 rad with 5 % of the floored scale

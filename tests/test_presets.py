@@ -19,8 +19,10 @@ from hybridctl.runner import parse_perturb, run
 #: period-limited boundary layer, the critically damped learning rate and model_error = 1 (issue 15); before:
 #: kinova 0.353 (without the VSC terms), panda 0.897, talos_arm 0.395, two_link 0.995 (sgn), ur5 0.295,
 #: xarm7 0.192, z1 0.358, with the hybrid chattering up to 1575x CTC's.
-MEASURED_WORST_RATIO = {"kinova": 0.0789, "panda": 0.3913, "talos_arm": 0.0075, "two_link": 0.9975, "ur5": 0.0505,
-                        "xarm7": 0.066, "z1": 0.018}
+#: The default disturbance is now 5 % of each joint's own torque need (not of the 2 %-floored scale): kinova 0.0789
+#: -> 0.0434, panda 0.3913 -> 0.3887, ur5 0.0505 -> 0.0477, xarm7 0.066 -> 0.0661 with it.
+MEASURED_WORST_RATIO = {"kinova": 0.0434, "panda": 0.3887, "talos_arm": 0.0075, "two_link": 0.9975, "ur5": 0.0477,
+                        "xarm7": 0.0661, "z1": 0.018}
 
 
 def test_registry_lists_required_presets():

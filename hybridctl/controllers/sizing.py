@@ -77,10 +77,10 @@ def operating_configurations(robot, reference=None, samples: int = 32) -> np.nda
     return np.vstack([np.asarray(robot.q_home, dtype=float)[None], qs])
 
 
-def _capped(robot, T: np.ndarray) -> np.ndarray:
+def _capped(robot, T: np.ndarray, floor: bool = True) -> np.ndarray:
     lim = np.asarray(robot.effort_limit, dtype=float)
     T = np.where(np.isfinite(lim), np.minimum(T, lim), T)
-    return np.maximum(T, 0.02 * float(np.max(T)))
+    return np.maximum(T, 0.02 * float(np.max(T))) if floor else T
 
 
 def model_torque_scale(robot, samples: int = 64) -> np.ndarray:
@@ -94,13 +94,14 @@ def model_torque_scale(robot, samples: int = 64) -> np.ndarray:
     return _capped(robot, g_max + m_max * velocity_scale(robot) ** 2 / half_ranges(robot))
 
 
-def reference_torque_scale(robot, reference, horizon: float = REFERENCE_HORIZON) -> np.ndarray:
-    """T_j = max over the reference of |τ_j| by inverse dynamics of the nominal model [N·m], capped, (nv,)."""
+def reference_torque_scale(robot, reference, horizon: float = REFERENCE_HORIZON, floor: bool = True) -> np.ndarray:
+    """T_j = max over the reference of |τ_j| by inverse dynamics of the nominal model [N·m], capped, (nv,)
+    (``floor=False``: without the 2 % floor)."""
     m, d = robot.model, robot.model.createData()
     T = np.zeros(robot.nv)
     for q, v, a in reference_states(reference, horizon):
         T = np.maximum(T, np.abs(pin.rnea(m, d, q, v, a)))
-    return _capped(robot, T)
+    return _capped(robot, T, floor)
 
 
 def half_ranges(robot) -> np.ndarray:

@@ -383,6 +383,11 @@ def _repair(jsonl: Path, cfg: dict, log, *, retry_errors: bool = True) -> set:
     return seen
 
 
+def _recorded(jsonl: Path) -> int:
+    """The number of distinct (sample, controller) records in ``jsonl`` as it is on disk."""
+    return len({(r.get("sample"), r.get("controller")) for r in _read(jsonl)})
+
+
 class _Records:
     """Append-only samples.jsonl: one whole line per record, flushed to disk before the next."""
 
@@ -397,18 +402,27 @@ class _Records:
     def append(self, rec: dict) -> None:
         data = (dumps(rec) + "\n").encode("utf-8")
         start = os.lseek(self.fd, 0, os.SEEK_END)
+        view = memoryview(data)
         try:
-            view = memoryview(data)
             while view:
                 view = view[os.write(self.fd, view):]
             os.fsync(self.fd)
         except OSError as exc:
-            try:
-                os.ftruncate(self.fd, start)  # never leave half a line
-            except OSError:
-                pass
+            self._cut(start)  # never leave half a line
             raise _write_failed(exc, self.path) from exc
+        except BaseException:  # Ctrl-C inside the write: a whole line counts, half a line is removed
+            if view:
+                self._cut(start)
+            else:
+                self.count += 1
+            raise
         self.count += 1
+
+    def _cut(self, start: int) -> None:
+        try:
+            os.ftruncate(self.fd, start)
+        except OSError:
+            pass
 
     def close(self) -> None:
         os.close(self.fd)
@@ -529,7 +543,7 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
             raise
         if (_meta(out) or {}).get("status") == "complete":
             raise KeyboardInterrupt(f"the campaign in {out} was already complete") from None
-        n = len({(r.get("sample"), r.get("controller")) for r in _read(out / "samples.jsonl")})
+        n = _recorded(out / "samples.jsonl")
         _try_status(out, cfg, "incomplete", stopped="interrupted", runs_recorded=n)
         raise KeyboardInterrupt(f"{n} of {cfg['samples'] * len(cfg['controllers'])} runs are recorded in "
                                 f"{out / 'samples.jsonl'}; continue with: {resume_command(cfg, out)}") from None
@@ -578,7 +592,7 @@ def _execute(out: Path, cfg: dict, tasks: list, backend, workers, address, progr
                 bar.update(1)
     except KeyboardInterrupt:
         gen.close()  # stops the workers now
-        n = total - len(tasks) + (records.count if records else 0)
+        n = _recorded(jsonl)  # what is on disk, whatever instant the signal came at
         _try_status(out, cfg, "incomplete", stopped="interrupted", runs_recorded=n)
         raise KeyboardInterrupt(f"{n} of {total} runs are recorded in {jsonl}; continue with: "
                                 f"{resume_command(cfg, out)}") from None

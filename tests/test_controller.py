@@ -31,7 +31,9 @@ def test_terms_match_hand_computation(robot, two_link, panda):
     model = two_link if robot == "two_link" else panda
     m, n = model.model, model.nv
     rng = np.random.default_rng(7)
-    ctrl = HybridController(model)
+    # a small η keeps the W step inside the ball (the designed η, up to 1.6e4 here, would leave it for some random
+    # inputs, and the projection then rightly changes the step); the η rule is tested in test_any_arm.py
+    ctrl = HybridController(model, eta=1e-3)
     p = ctrl.network.p
     W = rng.normal(size=(p, n))
     W *= 0.5 * np.sqrt(ctrl.M_W) / np.linalg.norm(W)  # inside the ball

@@ -10,7 +10,7 @@ references, τ_d = [5e^{−t}, −5e^{−t}], q(0) = [2, 2] rad, q̇(0) = 0):
 ``ctc``                    Case 1: CTC (8) with the nominal model on the actual arm
 ``hybrid_paper``           Case 2: the hybrid controller exactly as printed (``HybridController.paper``)
 ``hybrid_designed``        Case 2b: the designed configuration (``HybridController(nominal)``)
-``hybrid_boundary``        Case 2c: the designed one with a boundary layer sat(s/ε) instead of sgn
+``hybrid_sign``            Case 2c: the designed one with the printed sgn switching instead of its boundary layer
 ``floor``                  CTC on the exact model (actual = nominal), no disturbance: the bare
                            transient of ë + Kv ė + Kp e = 0 from the same initial error
 ``ctc_on_ref``             Case 1 started on the reference (q(0) = q_d(0), q̇(0) = q̇_d(0))
@@ -38,9 +38,9 @@ from ._validate import positive
 from .controllers.ctc import ctc_roots
 from .errors import ParameterError, ReproduceError
 
-CASES = ("ctc", "hybrid_paper", "hybrid_designed", "hybrid_boundary", "floor", "ctc_on_ref",
+CASES = ("ctc", "hybrid_paper", "hybrid_designed", "hybrid_sign", "floor", "ctc_on_ref",
          "hybrid_designed_on_ref")
-HYBRID_CASES = ("hybrid_paper", "hybrid_designed", "hybrid_boundary", "hybrid_designed_on_ref")
+HYBRID_CASES = ("hybrid_paper", "hybrid_designed", "hybrid_sign", "hybrid_designed_on_ref")
 #: The designed configuration with the other selection rules for P, reported in report.md
 #: (docs/design.md#33-selection-rule-for-p).
 P_RULES = {"hybrid_designed_margin": "margin", "hybrid_designed_boundary": "boundary"}
@@ -48,7 +48,6 @@ PAPER_TABLE1 = {"ctc": [5.2152, 10.0253], "proposed": [3.5464, 6.8693]}
 Q0 = (2.0, 2.0)  # [rad] the paper's initial configuration
 T_DEFAULT = 10.0  # [s] horizon of the headline table (the paper does not state its T)
 HORIZONS = (5.0, 10.0, 20.0, 30.0)  # [s] the other plausible horizons reported
-BOUNDARY_E_TOL = 0.01  # [rad] boundary-layer width of Case 2c expressed as a position error
 
 
 def _setup():
@@ -72,9 +71,9 @@ def make_controller(case: str, nominal, seed: int = 0):
         ctrl = HybridController(nominal, seed=seed, objective=P_RULES[case])
         ctrl.name = case
         return ctrl
-    if case == "hybrid_boundary":  # default layer: ε_j = 0.01 rad × (B0ᵀP)_jj
-        ctrl = HybridController(nominal, seed=seed, switch="sat")
-        ctrl.name = "hybrid_boundary"
+    if case == "hybrid_sign":  # what the default boundary layer buys: the same law with sgn(s)
+        ctrl = HybridController(nominal, seed=seed, switch="sign")
+        ctrl.name = "hybrid_sign"
         return ctrl
     return HybridController(nominal, seed=seed)
 
@@ -275,7 +274,8 @@ def _write_all(out: Path, results, records, seed_l2, nominal, T, horizons, seeds
         "nominal": {"m": 4.0, "l": 1.0}, "actual": {"m": 8.0, "l": 1.2},
         "disturbance": "[5 exp(-t), -5 exp(-t)] N·m", "reference": "q_d1 = 0.8 cos t + 0.2 sin 3t, "
         "q_d2 = -0.3 cos 2t - 0.7 sin t", "seeds": seeds, "hybridctl": __version__,
-        "boundary_layer": f"sat(s/ε), ε_j = {BOUNDARY_E_TOL} rad × (B0ᵀP)_jj",
+        "switching": "Case 2b: sat(s/ε), the designed boundary layer (ε from the control period, "
+                     "see designed_config); Case 2c: sgn(s), as printed",
         "wall_time_total": wall, "workers": workers,
     }
     table = {"settings": settings, "paper": PAPER_TABLE1, "cases": cases_json, "conventions": conventions}
@@ -479,7 +479,7 @@ def _report_md(table, records, T) -> str:
         "random input weights for the spread.",
         f"- Designed P: `design_hinf` (objective {rec.get('objective')}, solver {rec.get('solver')}, status "
         f"{rec.get('status')}, {_fmt(rec.get('solve_time'), 3)} s), (17) residual {_fmt(rec.get('residual'), 6)}.",
-        f"- Boundary layer (Case 2c): {s['boundary_layer']}.",
+        f"- Switching: {s['switching']}.",
         "",
         "## Results",
         "",

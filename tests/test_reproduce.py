@@ -28,7 +28,7 @@ def test_files_exist_and_match_simresult(short_run):
     data = json.loads((out / "table1.json").read_text())
     assert set(data) >= {"settings", "paper", "cases", "conventions"}
     assert data["paper"] == {"ctc": [5.2152, 10.0253], "proposed": [3.5464, 6.8693]}
-    assert set(data["cases"]) == {"ctc", "hybrid_paper", "hybrid_designed", "hybrid_boundary", "floor",
+    assert set(data["cases"]) == {"ctc", "hybrid_paper", "hybrid_designed", "hybrid_sign", "floor",
                                   "ctc_on_ref", "hybrid_designed_on_ref"}
     for case in ("ctc", "hybrid_designed", "floor"):
         r, _ = run_case(case, 2.0)
@@ -81,3 +81,12 @@ def test_bad_input(tmp_path):
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
     assert not list(tmp_path.glob(".*partial*"))
     assert main(["reproduce", "--out", str(tmp_path / "c"), "--cases", "nope"]) == 2
+
+
+def test_sign_switching_is_what_the_boundary_layer_removes():
+    """Case 2c (the designed law with the printed sgn) tracks no better than Case 2b and chatters far more."""
+    designed, _ = run_case("hybrid_designed", 3.0)
+    sign, _ = run_case("hybrid_sign", 3.0)
+    assert np.all(designed.l2() <= 1.02 * sign.l2()), (designed.l2(), sign.l2())
+    chat = [np.abs(np.diff(r.tau, axis=0)).mean(0).sum() for r in (designed, sign)]
+    assert chat[1] > 20 * chat[0], chat

@@ -258,22 +258,36 @@ class _FolderLock:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
         except OSError as exc:
             raise CampaignError(str(os_error(exc, self.path, "create", "the campaign lock"))) from exc
-        if fcntl is not None:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                holder = os.read(fd, 200).decode(errors="replace").strip() or "a process that just started"
-                os.close(fd)
-                raise CampaignError(
-                    f"{str(self.out)!r} is in use by another hybridctl sweep ({holder}): two writers would record "
-                    f"runs twice. Wait for it to end, or stop it (kill -INT <PID>). If that process no longer runs "
-                    f"(a stale lock, e.g. on a network file system), delete {str(self.path)!r} and try again"
-                ) from None
+        self._take(fd)
         os.ftruncate(fd, 0)
         os.write(fd, f"PID {os.getpid()} on {socket.gethostname()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}"
                      .encode())
         self.fd = fd
         return self
+
+    def _take(self, fd: int) -> None:
+        """flock ``fd`` or raise CampaignError naming the holder (its PID, written in the file)."""
+        if fcntl is None:
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 200).decode(errors="replace").strip() or "a process that just started"
+            os.close(fd)
+            raise CampaignError(
+                f"{str(self.out)!r} is in use by another hybridctl sweep ({holder}): two writers would record "
+                f"runs twice. Wait for it to end, or stop it (kill -INT <PID>). If that process no longer runs "
+                f"(a stale lock, e.g. on a network file system), delete {str(self.path)!r} and try again"
+            ) from None
+
+    def check_free(self) -> None:
+        """Raise CampaignError if another process holds the lock now (before anything else is looked at)."""
+        try:
+            fd = os.open(self.path, os.O_RDONLY)
+        except OSError:
+            return  # no lock file: nobody has taken it
+        self._take(fd)
+        os.close(fd)  # releases it again
 
     def __exit__(self, *exc):
         if self.fd is not None:
@@ -527,6 +541,7 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
     if plant != "pinocchio":
         cfg["plant"] = plant
     out = Path(out)
+    _FolderLock(out).check_free()  # a folder another sweep is writing: say so first, whatever else it holds
     _inspect(out, cfg, resume, force)  # refuse before anything is written ...
     _check_writable(out)
     if backend == "ray":

@@ -258,22 +258,36 @@ class _FolderLock:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o666)
         except OSError as exc:
             raise CampaignError(str(os_error(exc, self.path, "create", "the campaign lock"))) from exc
-        if fcntl is not None:
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except OSError:
-                holder = os.read(fd, 200).decode(errors="replace").strip() or "a process that just started"
-                os.close(fd)
-                raise CampaignError(
-                    f"{str(self.out)!r} is in use by another hybridctl sweep ({holder}): two writers would record "
-                    f"runs twice. Wait for it to end, or stop it (kill -INT <PID>). If that process no longer runs "
-                    f"(a stale lock, e.g. on a network file system), delete {str(self.path)!r} and try again"
-                ) from None
+        self._take(fd)
         os.ftruncate(fd, 0)
         os.write(fd, f"PID {os.getpid()} on {socket.gethostname()}, since {time.strftime('%Y-%m-%d %H:%M:%S')}"
                      .encode())
         self.fd = fd
         return self
+
+    def _take(self, fd: int) -> None:
+        """flock ``fd`` or raise CampaignError naming the holder (its PID, written in the file)."""
+        if fcntl is None:
+            return
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.read(fd, 200).decode(errors="replace").strip() or "a process that just started"
+            os.close(fd)
+            raise CampaignError(
+                f"{str(self.out)!r} is in use by another hybridctl sweep ({holder}): two writers would record "
+                f"runs twice. Wait for it to end, or stop it (kill -INT <PID>). If that process no longer runs "
+                f"(a stale lock, e.g. on a network file system), delete {str(self.path)!r} and try again"
+            ) from None
+
+    def check_free(self) -> None:
+        """Raise CampaignError if another process holds the lock now (before anything else is looked at)."""
+        try:
+            fd = os.open(self.path, os.O_RDONLY)
+        except OSError:
+            return  # no lock file: nobody has taken it
+        self._take(fd)
+        os.close(fd)  # releases it again
 
     def __exit__(self, *exc):
         if self.fd is not None:
@@ -383,6 +397,11 @@ def _repair(jsonl: Path, cfg: dict, log, *, retry_errors: bool = True) -> set:
     return seen
 
 
+def _recorded(jsonl: Path) -> int:
+    """The number of distinct (sample, controller) records in ``jsonl`` as it is on disk."""
+    return len({(r.get("sample"), r.get("controller")) for r in _read(jsonl)})
+
+
 class _Records:
     """Append-only samples.jsonl: one whole line per record, flushed to disk before the next."""
 
@@ -397,18 +416,27 @@ class _Records:
     def append(self, rec: dict) -> None:
         data = (dumps(rec) + "\n").encode("utf-8")
         start = os.lseek(self.fd, 0, os.SEEK_END)
+        view = memoryview(data)
         try:
-            view = memoryview(data)
             while view:
                 view = view[os.write(self.fd, view):]
             os.fsync(self.fd)
         except OSError as exc:
-            try:
-                os.ftruncate(self.fd, start)  # never leave half a line
-            except OSError:
-                pass
+            self._cut(start)  # never leave half a line
             raise _write_failed(exc, self.path) from exc
+        except BaseException:  # Ctrl-C inside the write: a whole line counts, half a line is removed
+            if view:
+                self._cut(start)
+            else:
+                self.count += 1
+            raise
         self.count += 1
+
+    def _cut(self, start: int) -> None:
+        try:
+            os.ftruncate(self.fd, start)
+        except OSError:
+            pass
 
     def close(self) -> None:
         os.close(self.fd)
@@ -513,6 +541,7 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
     if plant != "pinocchio":
         cfg["plant"] = plant
     out = Path(out)
+    _FolderLock(out).check_free()  # a folder another sweep is writing: say so first, whatever else it holds
     _inspect(out, cfg, resume, force)  # refuse before anything is written ...
     _check_writable(out)
     if backend == "ray":
@@ -529,7 +558,7 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
             raise
         if (_meta(out) or {}).get("status") == "complete":
             raise KeyboardInterrupt(f"the campaign in {out} was already complete") from None
-        n = len({(r.get("sample"), r.get("controller")) for r in _read(out / "samples.jsonl")})
+        n = _recorded(out / "samples.jsonl")
         _try_status(out, cfg, "incomplete", stopped="interrupted", runs_recorded=n)
         raise KeyboardInterrupt(f"{n} of {cfg['samples'] * len(cfg['controllers'])} runs are recorded in "
                                 f"{out / 'samples.jsonl'}; continue with: {resume_command(cfg, out)}") from None
@@ -578,7 +607,7 @@ def _execute(out: Path, cfg: dict, tasks: list, backend, workers, address, progr
                 bar.update(1)
     except KeyboardInterrupt:
         gen.close()  # stops the workers now
-        n = total - len(tasks) + (records.count if records else 0)
+        n = _recorded(jsonl)  # what is on disk, whatever instant the signal came at
         _try_status(out, cfg, "incomplete", stopped="interrupted", runs_recorded=n)
         raise KeyboardInterrupt(f"{n} of {total} runs are recorded in {jsonl}; continue with: "
                                 f"{resume_command(cfg, out)}") from None

@@ -37,15 +37,27 @@ def _stable(results):
 
 
 # -- search spaces ----------------------------------------------------------------------------------------
-@pytest.mark.parametrize("module, defaults", [
-    ("ctc", {"Kp": 100.0, "damping": 50.0 / (2 * 10.0)}),
-    ("sliding_mode", {"k": 30.0, "phi": 0.5}),
-    ("slotine_li", {"Gamma": 0.1}),
-    ("hybrid", {"model_error": 0.3, "R": 10.0}),
-    ("pd_gravity", {}),
-])
-def test_each_controller_declares_its_space_next_to_it_with_the_defaults_inside(module, defaults):
+def _defaults(module: str) -> dict:
+    """The default value of each searched parameter, read off the controller the Panda preset builds."""
+    exp = hc.presets["panda"].experiment(T=0.01)
+    if module == "ctc":
+        c = exp.controller("ctc")
+        return {"Kp": c.Kp[0, 0], "damping": c.Kv[0, 0] / (2 * math.sqrt(c.Kp[0, 0]))}
+    if module == "sliding_mode":
+        c = exp.controller("smc")
+        return {"k": float(np.max(c.k)), "phi": float(np.max(c.phi))}
+    if module == "slotine_li":
+        return {"Gamma": float(np.max(exp.controller("slotine_li").describe()["Gamma"]))}
+    if module == "hybrid":
+        c = exp.controller("hybrid")
+        return {"model_error": c.config.model_error, "R": float(np.max(np.diag(c.R)))}
+    return {}
+
+
+@pytest.mark.parametrize("module", ["ctc", "sliding_mode", "slotine_li", "hybrid", "pd_gravity"])
+def test_each_controller_declares_its_space_next_to_it_with_the_defaults_inside(module):
     space = importlib.import_module(f"hybridctl.controllers.{module}").SEARCH_SPACE
+    defaults = _defaults(module)
     assert set(space) == set(defaults)
     for key, (lo, hi, scale) in space.items():
         assert scale in ("log", "linear") and lo < hi

@@ -211,9 +211,11 @@ def test_second_writer_is_refused_with_the_pid(tmp_path, reference):
     out = tmp_path / "two"
     first = _start(tmp_path, out, "--workers", "1")
     deadline = time.monotonic() + 120
-    while time.monotonic() < deadline and not ((out / ".lock").is_file() and (out / ".lock").read_text()):
+    while time.monotonic() < deadline and not ((out / ".lock").is_file() and (out / ".lock").read_text()
+                                               and (out / "campaign.json").is_file()):
         time.sleep(0.05)
     first.send_signal(signal.SIGSTOP)  # paused mid-campaign, the lock held: the second one cannot miss it
+    held = (out / ".lock").read_text()
     try:
         second = _start(tmp_path, out, "--resume", "--workers", "1")
         _, err2 = second.communicate(timeout=120)
@@ -222,7 +224,8 @@ def test_second_writer_is_refused_with_the_pid(tmp_path, reference):
     _, err1 = first.communicate(timeout=300)
     assert first.returncode == 0, err1
     assert second.returncode == 2, err2
-    assert f"PID {first.pid}" in err2 and "in use by another hybridctl sweep" in err2 and ".lock" in err2, err2
+    assert f"PID {first.pid}" in err2 and "in use by another hybridctl sweep" in err2 and ".lock" in err2, \
+        (err2, held)
     _check_complete(out, reference)
 
 

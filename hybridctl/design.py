@@ -140,7 +140,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.linalg as sla
 
-from ._validate import as_matrix, as_spd, positive
+from ._validate import as_matrix, as_spd, count, positive
 from .controllers.ctc import check_gains, error_matrices
 from .errors import InfeasibleDesign, ParameterError, ShapeError, SolverError
 
@@ -225,8 +225,7 @@ class _Structure:
 
 
 def _as_n(n) -> int:
-    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
-        raise ParameterError(f"n (number of joints) must be an integer >= 1, got {n!r}")
+    return count(n, "n (number of joints)")
     return int(n)
 
 

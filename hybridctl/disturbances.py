@@ -86,13 +86,6 @@ class Sum:
         return sum(p(t) for p in self.parts)
 
 
-def from_callable(fn: DisturbanceFn) -> DisturbanceFn:
-    """Use any function ``t -> (nv,)`` as a disturbance (returned unchanged; documented for clarity)."""
-    if not callable(fn):
-        raise TypeError(f"a disturbance must be callable as tau_d(t), got {type(fn).__name__}")
-    return fn
-
-
 def check(dist: DisturbanceFn | None, nv: int) -> DisturbanceFn | None:
     """Validate a disturbance once before simulating (shape (nv,), finite at t = 0)."""
     if dist is None:
@@ -105,4 +98,4 @@ def check(dist: DisturbanceFn | None, nv: int) -> DisturbanceFn | None:
     return dist
 
 
-__all__ = ["PaperTwoLink", "paper_two_link", "Constant", "Decaying", "Sinusoid", "Sum", "from_callable", "check"]
+__all__ = ["PaperTwoLink", "paper_two_link", "Constant", "Decaying", "Sinusoid", "Sum", "check"]

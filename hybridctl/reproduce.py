@@ -34,9 +34,9 @@ import pinocchio as pin
 from . import __version__
 from ._io import atomic_write, os_error, write_json
 from ._settings import check_horizon, workers_value
-from ._validate import positive
+from ._validate import count, positive
 from .controllers.ctc import ctc_roots
-from .errors import ParameterError, ReproduceError
+from .errors import ReproduceError
 
 CASES = ("ctc", "hybrid_paper", "hybrid_designed", "hybrid_sign", "floor", "ctc_on_ref",
          "hybrid_designed_on_ref")
@@ -165,8 +165,7 @@ def reproduce(out, *, T: float = T_DEFAULT, horizons=HORIZONS, seeds: int = 10, 
     """
     T = positive(T, "T (horizon)")
     horizons = sorted({float(h) for h in horizons if float(h) > 0} | {T})
-    if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
-        raise ParameterError(f"seeds must be an integer >= 1, got {seeds!r}")
+    seeds = count(seeds, "seeds")
     unknown = [c for c in cases if c not in CASES]
     if unknown:
         raise ReproduceError(f"unknown case(s) {unknown}; valid cases are {list(CASES)}")

@@ -101,5 +101,6 @@ def test_network_alone_reduces_tracking_error(two_link, monkeypatch):
     assert ratios[-1] < 0.3 and nn.signals["W_norm"][-1] > 1.0, ratios
     step = ProjectionLaw.step  # Ẇ = +η Proj[W, −φ sᵀ]: the opposite sign of (19)
     monkeypatch.setattr(ProjectionLaw, "step", lambda self, phi, s, dt: step(self, phi, -s, dt))
-    flipped = run(hc.HybridController(two_link, terms=("nn",)))
+    # the patched law is ProjectionLaw's, which the reference update steps (the kernel equals it: test_kernels)
+    flipped = run(hc.HybridController(two_link, terms=("nn",)).use_kernel("reference"))
     assert all(rms(flipped, a, b) > 1.5 * rms(ctc, a, b) for a, b in windows[1:])

@@ -36,6 +36,16 @@ def lower_triangle(model: pin.Model) -> tuple[np.ndarray, np.ndarray]:
     return np.tril_indices(model.nv, -1)
 
 
+#: Joints whose configuration is a vector space: ``integrate(q, v) = q + v`` and ``difference(q0, q1) = q1 − q0``.
+_VECTOR_JOINTS = frozenset({"JointModelRX", "JointModelRY", "JointModelRZ", "JointModelRevoluteUnaligned",
+                            "JointModelPX", "JointModelPY", "JointModelPZ", "JointModelPrismaticUnaligned"})
+
+
+def is_vector_space(model: pin.Model) -> bool:
+    """True when every joint is a bounded revolute or a prismatic one (nq = nv, q ⊖ q_d = q − q_d)."""
+    return all(j.shortname() in _VECTOR_JOINTS for j in list(model.joints)[1:])
+
+
 def symmetric_mass_matrix(model: pin.Model, data: pin.Data, q, lower=None) -> np.ndarray:
     """M(q) from ``pin.crba``, symmetrised, shape (nv, nv) (a copy: ``data.M`` is not aliased).
 
@@ -110,5 +120,5 @@ def model_description(robot) -> dict:
     return {"model": robot.name, "urdf": str(robot.urdf_path)}
 
 
-__all__ = ["CTC_KP", "CTC_KV", "lower_triangle", "symmetric_mass_matrix", "home_inertia_diagonal", "diagonal_of",
-           "positive_gain", "keywords", "check_keywords", "exclusive", "model_description"]
+__all__ = ["CTC_KP", "CTC_KV", "is_vector_space", "lower_triangle", "symmetric_mass_matrix", "home_inertia_diagonal",
+           "diagonal_of", "positive_gain", "keywords", "check_keywords", "exclusive", "model_description"]

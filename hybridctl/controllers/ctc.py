@@ -3,7 +3,9 @@
     τ0 = M0(q) (q̈_d − Kv ė − Kp e) + H0(q, q̇),   e = q ⊖ q_d,  ė = q̇ − q̇_d,
 
 with M0 from ``pinocchio.crba`` and H0 = C0 q̇ + G0 from
-``pinocchio.nonLinearEffects`` on the nominal model. On the nominal plant the
+``pinocchio.nonLinearEffects`` on the nominal model. :meth:`ComputedTorque.update` evaluates the same
+torque as one inverse-dynamics call, τ0 = rnea(q, q̇, q̈_d − Kv ė − Kp e), which is exact (rnea(q, q̇, a) =
+M0(q) a + H0(q, q̇)) and does no O(n²) work in Python. On the nominal plant the
 error obeys ë + Kv ė + Kp e = 0, Eq. (9). The error is computed with
 ``pinocchio.difference(model, q_d, q)`` so continuous joints (nq != nv) wrap
 correctly through ±π.
@@ -18,7 +20,16 @@ from .._validate import as_matrix
 from ..errors import ParameterError
 from ..models import RobotModel, as_robot_model
 from ..protocol import ControllerBase
-from ._common import CTC_KP, CTC_KV, check_keywords, lower_triangle, model_description, symmetric_mass_matrix
+from . import _kernels
+from ._common import (
+    CTC_KP,
+    CTC_KV,
+    check_keywords,
+    is_vector_space,
+    lower_triangle,
+    model_description,
+    symmetric_mass_matrix,
+)
 
 
 def error_matrices(Kp: np.ndarray, Kv: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -85,7 +96,8 @@ class ComputedTorque(ControllerBase):
         self._kp, self._kv = np.diag(self.Kp).copy(), np.diag(self.Kv).copy()
         self._lower = lower_triangle(self.model)
         self._last: dict = {}
-
+        self._vector_space = is_vector_space(self.model)
+        self._fast = self._diag and self._vector_space  # the compiled acceleration kernel applies
     # One named term per method, so that the hybrid controller reuses each of them.
     def errors(self, q, v, q_d, v_d) -> tuple[np.ndarray, np.ndarray]:
         """e = q ⊖ q_d (nv,) and ė = v − v_d (nv,)."""
@@ -111,8 +123,13 @@ class ComputedTorque(ControllerBase):
         return tau0, M, H, e, edot
 
     def update(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
-        """τ0 of Eq. (8), shape (nv,) [N·m]."""
-        tau0, *_ = self.compute(q, v, q_d, v_d, a_d)
+        """τ0 of Eq. (8), shape (nv,) [N·m], as rnea(q, q̇, q̈_d − Kv ė − Kp e) (module docstring)."""
+        if self._fast:
+            a = _kernels.ctc_accel(q, v, q_d, v_d, a_d, self._kp, self._kv)
+        else:
+            e, edot = self.errors(q, v, q_d, v_d)
+            a = self.outer_loop(e, edot, a_d)
+        tau0 = pin.rnea(self.model, self.data, q, v, a)
         self._last = {"tau0": tau0}
         return tau0
 

@@ -38,8 +38,8 @@ from .._validate import as_spd, count, positive, reject_unknown
 from ..errors import ParameterError, ShapeError
 from ..models import as_robot_model
 from ..protocol import ControllerBase
-from . import robust
-from ._common import CTC_KP, CTC_KV, check_keywords, model_description, positive_gain
+from . import _kernels, robust
+from ._common import CTC_KP, CTC_KV, check_keywords, is_vector_space, model_description, positive_gain
 from .ctc import ComputedTorque, check_gains, ctc_roots, error_matrices
 from .network import Network, ProjectionLaw
 from .robust import AffineKappa, kappa_paper, make_switch
@@ -432,6 +432,7 @@ class HybridController(ControllerBase):
         self._flags = tuple(t in self.terms for t in TERMS)
         self._zero = np.zeros(self.n)
         self._affine_kappa = isinstance(self.kappa, AffineKappa)
+        self._setup_kernel()
 
     def _setup_lmi(self, c: HybridConfig) -> None:
         """(17): its parameters, P (designed or given, then checked and reported) and s = B0ᵀ P x."""
@@ -484,6 +485,54 @@ class HybridController(ControllerBase):
         self.switch_kind, self.epsilon = c.switch, c.epsilon
         self._switch = make_switch(c.switch, c.epsilon)
 
+    def _setup_kernel(self) -> None:
+        """Pack the constants of the compiled step (:mod:`hybridctl.controllers._kernels`) once."""
+        n, law, net = self.n, self.law, self.network
+        if self._affine_kappa:
+            k0, k1 = self.kappa.k0, self.kappa.k1
+        elif self.kappa is kappa_paper:  # 2‖x‖
+            k0, k1 = 0.0, 2.0
+        else:  # a general callable κ(x): only the reference update can call it
+            self._C = self._ST = self._W_view = self._e_slot = self._step = self._out = None
+            self.kernel = "reference"
+            return
+        eps = 1.0 if self.epsilon is None or self.switch_kind == "sign" else np.asarray(self.epsilon, dtype=float)
+        flags = dict(zip(TERMS, self._flags), vector_space=is_vector_space(self.model),
+                     per_joint=law.per_joint, diagonal_gains=self.ctc._diag)
+        self._C = _kernels.pack_constants(
+            n=n, nq=self.model.nq, p=net.p, m=net.m, flags=flags, switch=self.switch_kind,
+            blocks=dict(kp=self.ctc._kp, kv=self.ctc._kv, Kp=self.Kp, Kv=self.Kv, S_e=self._S_e, S_v=self._S_v,
+                        R_inv=self.R_inv, Vs=net._Vs, theta_c=net._theta_c, k0=k0, k1=k1, w_bar=self.w_bar,
+                        inv_eps=1.0 / eps, eta=law.eta, M_W=law.M_W, delta=law.delta, bound=law._bound))
+        self._ST = _kernels.new_state(self._C, law.W)
+        self._W_view = _kernels.weights(self._C, self._ST)
+        self._e_slot = None if flags["vector_space"] else _kernels.error_slot(self._C, self._ST)
+        law.W, law.in_place = self._W_view, True
+        self._kmodel, self._kdata = self.ctc.model, self.ctc.data
+        self._out = None
+        self._select(_kernels.BACKEND)
+
+    def _select(self, kind: str) -> None:
+        self.kernel = kind
+        self._step = {"numba": _kernels.hybrid_step, "numpy": _kernels.hybrid_step_numpy}.get(kind)
+
+    def use_kernel(self, kind: str = "auto") -> HybridController:
+        """Choose how update() computes: ``"numba"`` (compiled), ``"numpy"`` (the kernels' numpy reference),
+        ``"reference"`` (the textbook form: crba + nonLinearEffects and the terms one by one), or ``"auto"``
+        (the fastest available). All give the same torques to rounding (tests/test_kernels.py). Returns self.
+        """
+        kinds = ("auto", "numba", "numpy", "reference")
+        if kind not in kinds:
+            raise ParameterError(f"kernel must be one of {kinds}, got {kind!r}")
+        if kind == "numba" and _kernels.BACKEND != "numba":
+            from ..errors import OptionalDependencyError
+
+            raise OptionalDependencyError('the "numba" kernel needs numba: pip install "hybridctl[fast]"')
+        if self._C is None and kind in ("numba", "numpy"):
+            raise ParameterError(f"kappa {self.kappa!r} is a general callable: only the reference update applies")
+        self._select(("reference" if self._C is None else _kernels.BACKEND) if kind == "auto" else kind)
+        return self
+
     # -- the paper's configuration ----------------------------------------------------------------------
     @classmethod
     def paper(cls, robot, *, seed=0, **overrides):
@@ -498,13 +547,54 @@ class HybridController(ControllerBase):
         self.law.reset()
         self._pending = None
         self._last = {}
+        self._out = None
+        if self._C is not None:
+            _kernels.set_weights(self._C, self._ST, self.law.W)
+            _kernels.forget_pending(self._ST)
+            self.law.W = self._W_view
+            self.law.in_place = True
 
     def sliding(self, e: np.ndarray, edot: np.ndarray) -> np.ndarray:
         """s = B0ᵀ P x, shape (n,)."""
         return self._S_e @ e + self._S_v @ edot
 
     def update(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
-        """τ = τ0 + u_n + u_h + u_s + u_w, shape (n,) [N·m]; then one step of (19)."""
+        """τ = τ0 + u_n + u_h + u_s + u_w, shape (n,) [N·m]; the W step of (19) of the previous update first.
+
+        By the packed kernel (:meth:`use_kernel`): crba, nonLinearEffects and one compiled call.
+        """
+        step = self._step
+        if step is None:
+            return self._update_reference(t, q, v, q_d, v_d, a_d)
+        if self.law.W is not self._W_view:  # W was set from outside (or by the reference update): take it in
+            self._take_weights()
+        if self._e_slot is not None:  # continuous joints: e = q ⊖ q_d by Pinocchio, into the state array
+            self._e_slot[:] = pin.difference(self.model, q_d, q)
+        m, d = self._kmodel, self._kdata
+        # crba's upper triangle is what the kernel reads: no symmetrised copy
+        out = self._out = step(t, q, v, q_d, v_d, a_d, pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v),
+                               self._C, self._ST)
+        return out[0]
+
+    def _take_weights(self) -> None:
+        """Move law.W (and a step the reference update left pending) into the kernel's state array."""
+        law, ST, p, n = self.law, self._ST, self.network.p, self.n
+        if self._pending is not None:
+            o = _kernels.S_HEADER + p * n + n
+            ST[o:o + p], ST[o + p:o + p + n] = self._pending[1], self._pending[2]
+            ST[_kernels.S_T], ST[_kernels.S_PENDING] = self._pending[0], 1.0
+            self._pending = None
+        _kernels.set_weights(self._C, ST, law.W)
+        law.W = self._W_view
+        law.in_place = True  # the kernel changes W in place: law.norm must not cache
+
+    def _update_reference(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
+        """update() in the textbook form: crba + nonLinearEffects, each term in numpy, (19) by ProjectionLaw."""
+        if self.law.W is self._W_view:  # coming from the kernel: W and its pending step leave the state array
+            self.law.W = self._W_view.copy()
+            self.law.in_place = False
+            self._pending = self._pending_of_kernel()
+        self._out = None
         if self._pending is not None:  # explicit Euler on (19) over the elapsed control period
             t_prev, phi_prev, s_prev = self._pending
             if t > t_prev:
@@ -536,9 +626,20 @@ class HybridController(ControllerBase):
                       "W_norm": self.law.norm}
         return tau
 
+    def _pending_of_kernel(self):
+        ST, p, n = self._ST, self.network.p, self.n
+        if not ST[_kernels.S_PENDING]:
+            return None
+        o = _kernels.S_HEADER + p * n + n
+        return float(ST[_kernels.S_T]), ST[o:o + p].copy(), ST[o + p:o + p + n].copy()
+
     def parts(self) -> dict:
         """τ0, u_n, u_h, u_s, u_w and s of the last update (each (n,)), and ‖W‖_F."""
-        return dict(self._last)
+        out = self._out
+        if out is None:
+            return dict(self._last)
+        return {"tau0": out[1], "u_n": out[2], "u_h": out[3], "u_s": out[4], "u_w": out[5], "s": out[6],
+                "W_norm": float(self._ST[_kernels.S_NORM])}
 
     @property
     def W(self) -> np.ndarray:

@@ -170,6 +170,8 @@ class ProjectionLaw:
         self.W0 = W0.copy()
         self.W = W0.copy()
         self._norm, self._norm_of, self._w2 = None, None, None
+        #: True while another owner (the hybrid controller's compiled step) changes W in place: no caching
+        self.in_place = False
 
     def reset(self) -> None:
         """Restore W(0)."""
@@ -213,7 +215,7 @@ class ProjectionLaw:
     @property
     def norm(self) -> float:
         """‖W‖_F (cached by step(); recomputed if W was set directly)."""
-        if self._norm is None or self._norm_of is not self.W:
+        if self._norm is None or self._norm_of is not self.W or self.in_place:
             self._norm = float(np.sqrt(np.vdot(self.W, self.W)))
         self._norm_of = self.W
         return self._norm

@@ -1,0 +1,206 @@
+"""The fast core, measured as ratios against Pinocchio's own call cost in the same run (issue 12).
+
+Run by hand (not a test):  python benchmarks/bench_fast.py [--repeats 3] [--sweep]
+
+(a) the hybrid update against crba + nonLinearEffects (the Pinocchio work the textbook form of the
+    update does), on the states of a closed-loop run, for the two-link arm and for Panda with fingers
+    locked (target ≤ 3);
+(b) a 5 s hybrid closed loop (the preset's experiment: disturbance, torque limits, logging) against the
+    Python-call floor of the same steps — crba + nle + 4 aba + integrate, bare calls on the run's own
+    states — for UR5 and Panda (target ≤ 3);
+(c) with ``--sweep``: ``hybridctl sweep`` of 64 Panda plants × (ctc, hybrid) × 2 s on 2 workers, wall
+    time including start-up, against the floor of (b) spread over the cores (target ≤ 4);
+(d) ``simulate_batch`` of N Panda plants against N single runs, per sample-step.
+
+Each ratio is measured ``--repeats`` times in one run (the machine is shared): the table gives the
+median and the spread (min–max).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import subprocess
+import sys
+import tempfile
+import time
+import warnings
+
+import pinocchio as pin
+
+import hybridctl as hc
+
+PANDA_LOCK = ["panda_finger_joint1", "panda_finger_joint2"]
+
+
+def best(fn, repeat: int = 5) -> float:
+    """Best wall time of ``fn()`` over ``repeat`` calls [s]."""
+    out = []
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        fn()
+        out.append(time.perf_counter() - t0)
+    return min(out)
+
+
+def _hybrid(robot, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return hc.HybridController(robot, **kw)
+
+
+def _closed_loop_states(robot, steps: int):
+    """States and references of a closed-loop hybrid run (replayed through a fresh controller, they repeat
+    that run's updates exactly)."""
+    ref = hc.trajectories.paper_two_link() if robot.nv == 2 else hc.trajectories.sum_of_sines(robot, 0.3, 1.0)
+    actual = hc.perturb(robot, mass_scale=1.3, load_geometry=False)
+    q0, v0, _ = ref(0.0)
+    r = hc.simulate(actual, _hybrid(robot), ref, T=steps * 1e-3, q0=q0, v0=v0, torque_limits=False)
+    return [(r.t[k], r.q[k], r.v[k], r.q_d[k], r.v_d[k], r.a_d[k]) for k in range(steps)]
+
+
+def ratio_a(robot, samples) -> tuple[float, float, float]:
+    """(hybrid update µs, crba + nle µs, ratio) per call over ``samples``."""
+    m, d = robot.model, robot.model.createData()
+    hyb = _hybrid(robot)
+
+    def run_pin():
+        for _, q, v, *_ in samples:
+            pin.crba(m, d, q)
+            pin.nonLinearEffects(m, d, q, v)
+
+    def run_hyb():
+        hyb.reset()
+        for s in samples:
+            hyb.update(*s)
+
+    run_hyb()
+    t_pin = best(run_pin) / len(samples)
+    t_hyb = best(run_hyb) / len(samples)
+    return t_hyb * 1e6, t_pin * 1e6, t_hyb / t_pin
+
+
+def floor_of(result, model) -> float:
+    """The bare Pinocchio calls of the run's steps: crba + nle + 4 aba + integrate at each logged state [s]."""
+    d = model.createData()
+    qs, vs, taus = result.q[:-1], result.v[:-1], result.tau
+    h = result.meta["dt"]
+
+    def run():
+        for q, v, tau in zip(qs, vs, taus):
+            pin.crba(model, d, q)
+            pin.nonLinearEffects(model, d, q, v)
+            pin.aba(model, d, q, v, tau)
+            pin.aba(model, d, q, v, tau)
+            pin.aba(model, d, q, v, tau)
+            pin.aba(model, d, q, v, tau)
+            pin.integrate(model, q, h * v)
+
+    return best(run, 3)
+
+
+def ratio_b(name: str, T: float = 5.0) -> tuple[float, float, float]:
+    """(closed-loop wall s, floor s, ratio) of the preset's hybrid experiment over T seconds."""
+    exp = hc.presets[name].experiment(T=T)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ctrl = exp.controller("hybrid")
+    exp.run(ctrl, T=0.05, progress=False)  # warm (kernels compiled or loaded from the cache)
+    walls = []
+    for _ in range(2):
+        t0 = time.perf_counter()
+        r = exp.run(ctrl, progress=False)
+        walls.append(time.perf_counter() - t0)
+    plant_model = exp.make_plant().model
+    fl = floor_of(r, plant_model)
+    return min(walls), fl, min(walls) / fl
+
+
+def ratio_c(samples: int = 64, T: float = 2.0, workers: int = 2) -> tuple[float, float, float]:
+    """(sweep wall s including start-up, floor over the cores s, ratio)."""
+    with tempfile.TemporaryDirectory() as tmp:
+        cmd = [sys.executable, "-m", "hybridctl.cli", "sweep", "--robot", "panda", "--samples", str(samples),
+               "--duration", str(T), "--workers", str(workers), "--out", os.path.join(tmp, "c")]
+        t0 = time.perf_counter()
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        wall = time.perf_counter() - t0
+    exp = hc.presets["panda"].experiment(T=0.5)
+    r = exp.run(exp.controller("ctc"), progress=False)
+    per_step = floor_of(r, exp.make_plant().model) / len(r.tau)
+    floor = samples * 2 * round(T / 1e-3) * per_step / workers
+    return wall, floor, wall / floor
+
+
+def ratio_d(n: int = 16, T: float = 1.0) -> tuple[float, float, float]:
+    """(batch µs per sample-step, single µs per sample-step, single / batch) for N Panda plants."""
+    from hybridctl.batch import simulate_batch
+
+    exp = hc.presets["panda"].experiment(T=T)
+    plants = [hc.perturb(exp.nominal, mass_scale=1.0 + 0.02 * i, load_geometry=False) for i in range(n)]
+
+    def factory():
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            return exp.controller("hybrid")
+
+    kw = dict(q0=exp.q0, v0=exp.v0, dt=exp.dt, disturbance=exp.disturbance)
+    simulate_batch(plants[:2], factory, exp.reference, T=0.05, **kw)
+    t0 = time.perf_counter()
+    simulate_batch(plants, factory, exp.reference, T=T, **kw)
+    t_batch = time.perf_counter() - t0
+    ctrls = [factory() for _ in plants]
+    t0 = time.perf_counter()
+    for p, c in zip(plants, ctrls):
+        hc.simulate(p, c, exp.reference, T=T, progress=False, **kw)
+    t_single = time.perf_counter() - t0
+    steps = n * round(T / exp.dt)
+    return t_batch / steps * 1e6, t_single / steps * 1e6, t_single / t_batch
+
+
+def _row(label: str, values: list[tuple], unit: str, target: str) -> str:
+    r = [v[2] for v in values]
+    a = statistics.median(v[0] for v in values)
+    b = statistics.median(v[1] for v in values)
+    return (f"{label:34s} {a:10.3f} {b:10.3f} {unit:4s}  ratio {statistics.median(r):6.2f} "
+            f"(spread {min(r):.2f}–{max(r):.2f})  target {target}")
+
+
+def main():
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    p.add_argument("--repeats", type=int, default=3)
+    p.add_argument("--sweep", action="store_true", help="also (c): a 64-plant Panda sweep (about a minute)")
+    p.add_argument("--no-batch", action="store_true", help="skip (d)")
+    args = p.parse_args()
+    try:
+        from hybridctl.controllers import _kernels
+
+        print(f"kernels: {_kernels.BACKEND}")
+    except ImportError:  # before the fast core
+        print("kernels: none")
+    two = hc.load_model("two_link", load_geometry=False)
+    panda = hc.load_model("panda", lock_joints=PANDA_LOCK, load_geometry=False)
+    states = {"two_link": _closed_loop_states(two, 2000), "panda": _closed_loop_states(panda, 2000)}
+    rows = {k: [] for k in ("a2", "ap", "bu", "bp", "c", "d")}
+    for _ in range(args.repeats):
+        rows["a2"].append(ratio_a(two, states["two_link"]))
+        rows["ap"].append(ratio_a(panda, states["panda"]))
+        rows["bu"].append(ratio_b("ur5"))
+        rows["bp"].append(ratio_b("panda"))
+        if not args.no_batch:
+            rows["d"].append(ratio_d())
+    if args.sweep:
+        rows["c"].append(ratio_c())
+    print(f"{'':34s} {'measured':>10s} {'floor':>10s}")
+    print(_row("(a) two_link hybrid update", rows["a2"], "µs", "≤ 3"))
+    print(_row("(a) panda hybrid update", rows["ap"], "µs", "≤ 3"))
+    print(_row("(b) ur5 5 s hybrid closed loop", rows["bu"], "s", "≤ 3"))
+    print(_row("(b) panda 5 s hybrid closed loop", rows["bp"], "s", "≤ 3"))
+    if rows["c"]:
+        print(_row("(c) sweep panda 64×(ctc,hybrid)×2 s", rows["c"], "s", "≤ 4"))
+    if rows["d"]:
+        print(_row("(d) panda batch of 16 (µs/sample-step)", rows["d"], "µs", "×single"))
+
+
+if __name__ == "__main__":
+    main()

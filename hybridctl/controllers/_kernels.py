@@ -1,0 +1,531 @@
+"""Compiled per-step kernels of the controllers: the hybrid law's numeric part, Eqs. (8), (18)–(23), and one
+Euler step of the adaptation (19), with its constants packed once.
+
+What a control period costs is mostly Python: two dozen tiny numpy operations at 0.5–1 µs each. The
+kernels do all of the controller's arithmetic that is not a Pinocchio call in one call, on two packed
+arrays built once per controller:
+
+* ``C`` (constants): a header of sizes and flags, then the gains, S = B0ᵀP of s = B0ᵀ P x, R⁻¹ of (21),
+  the network's first layer with its input normalisation folded in, κ's coefficients of (22), w̄ of (23),
+  the boundary layer's 1/ε, and η, M_W, δ, M_W + δ of (19);
+* ``ST`` (state): the output weights W (p × n, row-major), the per-column ‖w_j‖², the (t, φ, s) of the
+  previous update whose W step is applied at the next one, and ‖W‖_F.
+
+:func:`hybrid_step` takes M0 as ``pinocchio.crba`` returns it (its upper triangle is read, so no
+symmetrised copy is made) and H0 from ``pinocchio.nonLinearEffects``, and returns, as rows of one
+(9, n) array: τ = τ0 + u_n + u_h + u_s + u_w, τ0 = M0 (q̈_d − Kv ė − Kp e) + H0, u_n, u_h = −M0 R⁻¹ s,
+u_s, u_w, s, e and ė, summed in the order of the textbook update so that the two agree to rounding.
+
+Why not one ``rnea``: τ0 + u_h = M0 (a_cmd − R⁻¹ s) + H0 = rnea(q, q̇, a_cmd − R⁻¹ s) exactly, but the
+result records τ0 and u_h apart, and two rnea calls cost what crba + nonLinearEffects cost; and
+inverse dynamics rounds differently from M0 a + H0 (≈ 1e-13 N·m), which the paper configuration's
+sign-switched loop amplifies to 2e-9 rad over 5 s. :class:`~hybridctl.controllers.ctc.ComputedTorque`,
+which records τ0 only, is one rnea.
+
+Two implementations of each kernel, with the same arguments and results: a plain-numpy reference
+(``*_numpy``, vectorised) and explicit loops compiled by numba (``*_loops``; ``cache=True``, so the
+first compile, about 2 s, happens once per machine). numba is optional (``pip install
+"hybridctl[fast]"``): without it, or with ``HYBRIDCTL_KERNELS=numpy``, :data:`BACKEND` is ``"numpy"``
+and the reference runs. The two agree to 1e-12 on random states (tests/test_kernels.py).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+# -- the constants' layout ----------------------------------------------------------------------------
+#: Header slots of C: sizes, then flags (0/1), then the switch kind, then block offsets.
+H_N, H_NQ, H_P, H_M = 0, 1, 2, 3
+H_NN, H_HINF, H_VSC, H_VSPACE, H_PERJOINT, H_DIAG = 4, 5, 6, 7, 8, 9
+H_SWITCH = 10  # 0: sign, 1: sat, 2: tanh
+#: The blocks of C after the header, in order, with their sizes as functions of (n, p, m).
+BLOCKS = (("kp", lambda n, p, m: n), ("kv", lambda n, p, m: n), ("Kp", lambda n, p, m: n * n),
+          ("Kv", lambda n, p, m: n * n), ("S_e", lambda n, p, m: n * n), ("S_v", lambda n, p, m: n * n),
+          ("R_inv", lambda n, p, m: n * n), ("Vs", lambda n, p, m: p * m), ("theta_c", lambda n, p, m: p),
+          ("k0", lambda n, p, m: n), ("k1", lambda n, p, m: n), ("w_bar", lambda n, p, m: n),
+          ("inv_eps", lambda n, p, m: n), ("eta", lambda n, p, m: n), ("M_W", lambda n, p, m: n),
+          ("delta", lambda n, p, m: n), ("bound", lambda n, p, m: n))
+H_OFFSETS = 16  # C[H_OFFSETS + i] = offset of BLOCKS[i]
+NBLOCKS = len(BLOCKS)
+HEADER = H_OFFSETS + NBLOCKS
+#: State slots: t of the pending step, 1 if a step is pending, ‖W‖_F; then W, w2, φ_prev, s_prev and
+#: e = q ⊖ q_d (written by the caller where the configuration space is not a vector space).
+S_T, S_PENDING, S_NORM = 0, 1, 2
+S_HEADER = 4
+SWITCH_CODES = {"sign": 0, "sat": 1, "tanh": 2}
+#: Rows of hybrid_step's result.
+ROWS = ("tau", "tau0", "u_n", "u_h", "u_s", "u_w", "s", "e", "edot")
+
+
+def pack_constants(*, n: int, nq: int, p: int, m: int, flags: dict, switch: str, blocks: dict) -> np.ndarray:
+    """The constants array C of the hybrid kernel; ``blocks`` maps each name of :data:`BLOCKS` to its values
+    (scalars broadcast to their block's size, matrices flattened row-major)."""
+    sizes = [(name, size(n, p, m)) for name, size in BLOCKS]
+    C = np.zeros(HEADER + sum(s for _, s in sizes))
+    C[H_N], C[H_NQ], C[H_P], C[H_M] = n, nq, p, m
+    for slot, key in ((H_NN, "nn"), (H_HINF, "hinf"), (H_VSC, "vsc"), (H_VSPACE, "vector_space"),
+                      (H_PERJOINT, "per_joint"), (H_DIAG, "diagonal_gains")):
+        C[slot] = 1.0 if flags[key] else 0.0
+    C[H_SWITCH] = SWITCH_CODES[switch]
+    off = HEADER
+    for i, (name, size) in enumerate(sizes):
+        C[H_OFFSETS + i] = off
+        C[off:off + size] = np.broadcast_to(np.asarray(blocks[name], dtype=float).ravel(), (size,)) \
+            if np.size(blocks[name]) in (1, size) else _bad_block(name, blocks[name], size)
+        off += size
+    return C
+
+
+def _bad_block(name, value, size):
+    raise ValueError(f"kernel block {name!r} has {np.size(value)} values, expected 1 or {size}")
+
+
+def block(C: np.ndarray, name: str) -> np.ndarray:
+    """A view of block ``name`` of C (matrices as their flat row-major values)."""
+    n, p, m = int(C[H_N]), int(C[H_P]), int(C[H_M])
+    i = [b for b, _ in BLOCKS].index(name)
+    off = int(C[H_OFFSETS + i])
+    return C[off:off + BLOCKS[i][1](n, p, m)]
+
+
+def new_state(C: np.ndarray, W0: np.ndarray) -> np.ndarray:
+    """The state array ST holding W = ``W0`` (p, n), its column norms, no pending step."""
+    n, p = int(C[H_N]), int(C[H_P])
+    ST = np.zeros(S_HEADER + p * n + n + p + n + n)
+    set_weights(C, ST, W0)
+    return ST
+
+
+def error_slot(C: np.ndarray, ST: np.ndarray) -> np.ndarray:
+    """The view of ST where the caller writes e = q ⊖ q_d (used where the space is not a vector space)."""
+    n, p = int(C[H_N]), int(C[H_P])
+    o = S_HEADER + p * n + n + p + n
+    return ST[o:o + n]
+
+
+def forget_pending(ST: np.ndarray) -> None:
+    """Drop the W step of the last update (a reset)."""
+    ST[S_PENDING] = 0.0
+    ST[S_T] = 0.0
+
+
+def norm(ST: np.ndarray) -> float:
+    """‖W‖_F after the last step."""
+    return float(ST[S_NORM])
+
+
+def weights(C: np.ndarray, ST: np.ndarray) -> np.ndarray:
+    """W as a (p, n) view of ST (the kernels update it in place)."""
+    n, p = int(C[H_N]), int(C[H_P])
+    return ST[S_HEADER:S_HEADER + p * n].reshape(p, n)
+
+
+def set_weights(C: np.ndarray, ST: np.ndarray, W: np.ndarray) -> None:
+    """Put W into ST with its column norms² and ‖W‖_F (a pending step stays pending)."""
+    n, p = int(C[H_N]), int(C[H_P])
+    Wv = weights(C, ST)
+    Wv[...] = W
+    w2 = np.einsum("ij,ij->j", Wv, Wv)
+    ST[S_HEADER + p * n:S_HEADER + p * n + n] = w2
+    ST[S_NORM] = math.sqrt(w2.sum()) if C[H_PERJOINT] else math.sqrt(float(np.vdot(Wv, Wv)))
+
+
+# -- numpy reference ----------------------------------------------------------------------------------
+def _offsets(C):
+    return [int(C[H_OFFSETS + i]) for i in range(len(BLOCKS))]
+
+
+def _law_step_numpy(C, ST, t):
+    """The pending explicit-Euler step of (19) over t − t_prev, then the radial clip (ProjectionLaw.step)."""
+    n, p = int(C[H_N]), int(C[H_P])
+    o = _offsets(C)
+    dt = t - ST[S_T]
+    if not (ST[S_PENDING] > 0.0 and dt > 0.0):
+        return
+    eta, M_W, delta, bound = (C[o[i]:o[i] + n] for i in range(13, 17))
+    ow = S_HEADER + p * n
+    W, w2, phi, s = ST[S_HEADER:ow].reshape(p, n), ST[ow:ow + n], ST[ow + n:ow + n + p], ST[ow + n + p:ow + n + p + n]
+    if C[H_PERJOINT]:
+        if (w2 <= M_W).all():
+            Wn = W - np.multiply.outer(phi, (dt * eta) * s)
+        else:
+            E = phi[:, None] * s[None, :]
+            w2c = np.einsum("ij,ij->j", W, W)
+            inner = np.einsum("ij,ij->j", W, E)
+            active = (w2c > M_W) & (inner < 0.0)
+            if active.any():
+                c = np.minimum(1.0, (w2c - M_W) / delta)
+                E = E - W * np.where(active, c * inner / np.where(w2c > 0, w2c, 1.0), 0.0)
+            Wn = W + dt * (-eta * E)
+        w2n = np.einsum("ij,ij->j", Wn, Wn)
+        over = w2n > bound
+        if over.any():
+            Wn[:, over] *= np.sqrt(bound[over] / w2n[over])
+            w2n = np.minimum(w2n, bound)
+        W[...] = Wn
+        w2[...] = w2n
+        ST[S_NORM] = math.sqrt(w2n.sum())
+    else:
+        e0, m0, d0, b0 = eta[0], M_W[0], delta[0], bound[0]
+        E = phi[:, None] * s[None, :]
+        sq = float(np.vdot(W, W))
+        if sq > m0:
+            inner = float(np.vdot(W, E))
+            if inner < 0.0:
+                E = E - (min(1.0, (sq - m0) / d0) * inner / sq) * W
+        Wn = W + dt * (-e0 * E)
+        sq = float(np.vdot(Wn, Wn))
+        if sq > b0:
+            Wn *= math.sqrt(b0 / sq)
+            sq = b0
+        W[...] = Wn
+        ST[S_NORM] = math.sqrt(sq)
+    ST[S_PENDING] = 0.0
+
+
+def _switch_numpy(code: int, s, inv_eps):
+    if code == 0:
+        return np.sign(s)
+    if code == 1:
+        return np.minimum(np.maximum(s * inv_eps, -1.0), 1.0)
+    return np.tanh(s * inv_eps)
+
+
+def hybrid_step_numpy(t, q, v, q_d, v_d, a_d, M, H, C, ST):
+    """The hybrid law's numeric part (module docstring), vectorised numpy; e = q − q_d, or the one in
+    :func:`error_slot` where the space is not a vector space; ``M`` from crba (upper triangle read),
+    ``H`` from nonLinearEffects; updates ST; returns the (9, n) rows of :data:`ROWS`."""
+    _law_step_numpy(C, ST, t)
+    n, p = int(C[H_N]), int(C[H_P])
+    o = _offsets(C)
+    kp, kv = C[o[0]:o[0] + n], C[o[1]:o[1] + n]
+    M0 = np.triu(M) + np.triu(M, 1).T
+    out = np.zeros((len(ROWS), n))
+    e = q - q_d if C[H_VSPACE] else error_slot(C, ST).copy()
+    edot = v - v_d
+    s = C[o[4]:o[4] + n * n].reshape(n, n) @ e + C[o[5]:o[5] + n * n].reshape(n, n) @ edot
+    if C[H_DIAG]:
+        a_cmd = a_d - kv * edot - kp * e
+    else:
+        a_cmd = a_d - C[o[3]:o[3] + n * n].reshape(n, n) @ edot - C[o[2]:o[2] + n * n].reshape(n, n) @ e
+    out[1] = M0 @ a_cmd + H
+    if C[H_HINF]:
+        out[3] = -(M0 @ (C[o[6]:o[6] + n * n].reshape(n, n) @ s))
+    m = int(C[H_M])
+    x = np.concatenate((q, v, v_d, a_d))
+    phi = np.tanh(0.5 * (C[o[7]:o[7] + p * m].reshape(p, m) @ x + C[o[8]:o[8] + p]))
+    ow = S_HEADER + p * n
+    if C[H_NN]:
+        out[2] = ST[S_HEADER:ow].reshape(p, n).T @ phi
+        ST[ow + n:ow + n + p] = phi
+        ST[ow + n + p:ow + n + p + n] = s
+        ST[S_T], ST[S_PENDING] = t, 1.0
+    if C[H_VSC]:
+        sw = _switch_numpy(int(C[H_SWITCH]), s, C[o[12]:o[12] + n])
+        kap = C[o[9]:o[9] + n] + C[o[10]:o[10] + n] * math.sqrt(e @ e + edot @ edot)
+        out[4] = -kap * sw
+        out[5] = (-2.0 * math.sqrt(phi @ phi)) * C[o[11]:o[11] + n] * sw
+    out[0] = out[1] + out[2] + out[3] + out[4] + out[5]
+    out[6] = s
+    out[7] = e
+    out[8] = edot
+    return out
+
+
+# -- explicit loops (compiled by numba when it is there) -----------------------------------------------
+def _law_step_loops(C, ST, t):
+    n, p = int(C[H_N]), int(C[H_P])
+    dt = t - ST[S_T]
+    if not (ST[S_PENDING] > 0.0 and dt > 0.0):
+        return
+    if C[H_PERJOINT] > 0.0:
+        _law_columns_loops(C, ST, dt, n, p)
+    else:
+        _law_frobenius_loops(C, ST, dt, n, p)
+    ST[S_PENDING] = 0.0
+
+
+def _law_columns_loops(C, ST, dt, n, p):
+    """Per-joint (19): one ball per column w_j."""
+    oe, om, od = int(C[H_OFFSETS + 13]), int(C[H_OFFSETS + 14]), int(C[H_OFFSETS + 15])
+    ow = S_HEADER + p * n
+    of, osp = ow + n, ow + n + p
+    inside = True
+    for j in range(n):
+        if not ST[ow + j] <= C[om + j]:
+            inside = False
+    for j in range(n):
+        coef = 0.0
+        if not inside:  # Proj of E = φ sᵀ on the columns that are outside and pointing out
+            w2c = 0.0
+            inner = 0.0
+            for i in range(p):
+                w = ST[S_HEADER + i * n + j]
+                w2c += w * w
+                inner += w * (ST[of + i] * ST[osp + j])
+            if w2c > C[om + j] and inner < 0.0:
+                coef = min(1.0, (w2c - C[om + j]) / C[od + j]) * inner / (w2c if w2c > 0 else 1.0)
+        g = (dt * C[oe + j]) * ST[osp + j]
+        for i in range(p):
+            k = S_HEADER + i * n + j
+            if inside:
+                ST[k] = ST[k] - ST[of + i] * g
+            else:
+                ST[k] = ST[k] + dt * (-C[oe + j] * (ST[of + i] * ST[osp + j] - ST[k] * coef))
+    _clip_columns_loops(C, ST, n, p)
+
+
+def _clip_columns_loops(C, ST, n, p):
+    """The radial clip of each column onto ‖w_j‖² ≤ M_W,j + δ_j; stores ‖w_j‖² and ‖W‖_F."""
+    ob = int(C[H_OFFSETS + 16])
+    ow = S_HEADER + p * n
+    total = 0.0
+    for j in range(n):
+        w2 = 0.0
+        for i in range(p):
+            w = ST[S_HEADER + i * n + j]
+            w2 += w * w
+        if w2 > C[ob + j]:
+            r = math.sqrt(C[ob + j] / w2)
+            for i in range(p):
+                ST[S_HEADER + i * n + j] *= r
+            w2 = C[ob + j]
+        ST[ow + j] = w2
+        total += w2
+    ST[S_NORM] = math.sqrt(total)
+
+
+def _law_frobenius_loops(C, ST, dt, n, p):
+    """Scalar (19): one ball ‖W‖²_F ≤ M_W + δ."""
+    e0, m0 = C[int(C[H_OFFSETS + 13])], C[int(C[H_OFFSETS + 14])]
+    d0, b0 = C[int(C[H_OFFSETS + 15])], C[int(C[H_OFFSETS + 16])]
+    ow = S_HEADER + p * n
+    of, osp = ow + n, ow + n + p
+    sq = 0.0
+    inner = 0.0
+    for i in range(p):
+        for j in range(n):
+            w = ST[S_HEADER + i * n + j]
+            sq += w * w
+            inner += w * (ST[of + i] * ST[osp + j])
+    coef = 0.0
+    if sq > m0 and inner < 0.0:
+        coef = min(1.0, (sq - m0) / d0) * inner / sq
+    sq = 0.0
+    for i in range(p):
+        for j in range(n):
+            k = S_HEADER + i * n + j
+            w = ST[k] + dt * (-e0 * (ST[of + i] * ST[osp + j] - coef * ST[k]))
+            ST[k] = w
+            sq += w * w
+    if sq > b0:
+        r = math.sqrt(b0 / sq)
+        for k in range(S_HEADER, ow):
+            ST[k] *= r
+        sq = b0
+    ST[S_NORM] = math.sqrt(sq)
+
+
+def _matvec_add(C, off, x, n, out):
+    """out += M x for the (n, n) row-major block of C at ``off``."""
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += C[off + i * n + j] * x[j]
+        out[i] += acc
+
+
+def _sym_matvec(M, x, n, out):
+    """out = M0 x with M0 the symmetric matrix whose upper triangle is that of ``M``."""
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += (M[i, j] if j >= i else M[j, i]) * x[j]
+        out[i] = acc
+
+
+def _offsets_loops(C):
+    off = np.empty(NBLOCKS, dtype=np.int64)
+    for i in range(NBLOCKS):
+        off[i] = int(C[H_OFFSETS + i])
+    return off
+
+
+def _command_loops(C, off, ee, edot, a_d, n):
+    """q̈_d − Kv ė − Kp e, diagonal or full gains."""
+    a_cmd = np.empty(n)
+    if C[H_DIAG] > 0.0:
+        for i in range(n):
+            a_cmd[i] = a_d[i] - C[off[1] + i] * edot[i] - C[off[0] + i] * ee[i]
+    else:
+        tmp = np.zeros(n)
+        _matvec_add(C, off[3], edot, n, tmp)
+        tmp2 = np.zeros(n)
+        _matvec_add(C, off[2], ee, n, tmp2)
+        for i in range(n):
+            a_cmd[i] = a_d[i] - tmp[i] - tmp2[i]
+    return a_cmd
+
+
+def _hidden_loops(C, off, q, v, v_d, a_d, n, nq, p, m):
+    """φ = tanh((V x̂ + θ)/2), x_e = [q, v, v_d, a_d] (normalisation folded into V and θ)."""
+    x = np.empty(m)
+    for j in range(nq):
+        x[j] = q[j]
+    for j in range(n):
+        x[nq + j] = v[j]
+        x[nq + n + j] = v_d[j]
+        x[nq + 2 * n + j] = a_d[j]
+    z = np.empty(p)
+    k = 0
+    while k + 4 <= p:  # four rows at a time: four independent sums (each summed in order) keep the FPU busy
+        b0 = off[7] + k * m
+        a0 = a1 = a2 = a3 = 0.0
+        for j in range(m):
+            xj = x[j]
+            a0 += C[b0 + j] * xj
+            a1 += C[b0 + m + j] * xj
+            a2 += C[b0 + 2 * m + j] * xj
+            a3 += C[b0 + 3 * m + j] * xj
+        z[k], z[k + 1], z[k + 2], z[k + 3] = a0, a1, a2, a3
+        k += 4
+    while k < p:
+        acc = 0.0
+        base = off[7] + k * m
+        for j in range(m):
+            acc += C[base + j] * x[j]
+        z[k] = acc
+        k += 1
+    for k in range(p):
+        z[k] = math.tanh(0.5 * (z[k] + C[off[8] + k]))
+    return z
+
+
+def _switching_loops(C, off, s, ee, edot, phi, out, n, p):
+    """u_s = −κ(x) sw(s) and u_w = −2 w̄ ‖φ‖ sw(s) into rows 4 and 5."""
+    x2 = 0.0
+    for i in range(n):
+        x2 += ee[i] * ee[i]
+    x2e = 0.0
+    for i in range(n):
+        x2e += edot[i] * edot[i]
+    phi2 = 0.0
+    for k in range(p):
+        phi2 += phi[k] * phi[k]
+    nx = math.sqrt(x2 + x2e)
+    g = -2.0 * math.sqrt(phi2)
+    code = int(C[H_SWITCH])
+    for i in range(n):
+        if code == 0:
+            sw = 1.0 if s[i] > 0 else (-1.0 if s[i] < 0 else 0.0 * s[i])
+        elif code == 1:
+            sw = min(max(s[i] * C[off[12] + i], -1.0), 1.0)
+        else:
+            sw = math.tanh(s[i] * C[off[12] + i])
+        out[4, i] = -(C[off[9] + i] + C[off[10] + i] * nx) * sw
+        out[5, i] = g * C[off[11] + i] * sw
+
+
+def _network_loops(t, ST, phi, s, out, n, p):
+    """u_n = Wᵀ φ into row 2; (t, φ, s) kept for the next update's W step."""
+    ow = S_HEADER + p * n
+    for j in range(n):
+        out[2, j] = 0.0
+    for k in range(p):
+        base = S_HEADER + k * n
+        for j in range(n):
+            out[2, j] += ST[base + j] * phi[k]
+    for k in range(p):
+        ST[ow + n + k] = phi[k]
+    for j in range(n):
+        ST[ow + n + p + j] = s[j]
+    ST[S_T] = t
+    ST[S_PENDING] = 1.0
+
+
+def hybrid_step_loops(t, q, v, q_d, v_d, a_d, M, H, C, ST):
+    """:func:`hybrid_step_numpy` in explicit loops (the numba kernel's source)."""
+    _law_step_loops(C, ST, t)
+    n, nq, p, m = int(C[H_N]), int(C[H_NQ]), int(C[H_P]), int(C[H_M])
+    off = _offsets_loops(C)
+    out = np.zeros((9, n))
+    ee, edot, s = out[7], out[8], out[6]
+    oe = S_HEADER + p * n + n + p + n
+    for i in range(n):
+        ee[i] = q[i] - q_d[i] if C[H_VSPACE] > 0.0 else ST[oe + i]
+        edot[i] = v[i] - v_d[i]
+    _matvec_add(C, off[4], ee, n, s)
+    _matvec_add(C, off[5], edot, n, s)
+    tau0 = out[1]
+    _sym_matvec(M, _command_loops(C, off, ee, edot, a_d, n), n, tau0)
+    for i in range(n):
+        tau0[i] += H[i]
+    if C[H_HINF] > 0.0:
+        y = np.zeros(n)
+        _matvec_add(C, off[6], s, n, y)
+        _sym_matvec(M, y, n, out[3])
+        for i in range(n):
+            out[3, i] = -out[3, i]
+    phi = _hidden_loops(C, off, q, v, v_d, a_d, n, nq, p, m)
+    if C[H_NN] > 0.0:
+        _network_loops(t, ST, phi, s, out, n, p)
+    if C[H_VSC] > 0.0:
+        _switching_loops(C, off, s, ee, edot, phi, out, n, p)
+    for i in range(n):
+        out[0, i] = tau0[i] + out[2, i] + out[3, i] + out[4, i] + out[5, i]
+    return out
+
+
+def ctc_accel_numpy(q, v, q_d, v_d, a_d, kp, kv):
+    """The commanded acceleration q̈_d − Kv ė − Kp e of Eq. (8), diagonal gains, e = q − q_d (vector space)."""
+    return a_d - kv * (v - v_d) - kp * (q - q_d)
+
+
+def ctc_accel_loops(q, v, q_d, v_d, a_d, kp, kv):
+    """:func:`ctc_accel_numpy` in explicit loops."""
+    out = np.empty(v.shape[0])
+    for i in range(v.shape[0]):
+        out[i] = a_d[i] - kv[i] * (v[i] - v_d[i]) - kp[i] * (q[i] - q_d[i])
+    return out
+
+
+#: The loops' helpers, jitted before the kernels that call them.
+_HELPERS = ("_law_step_loops", "_law_columns_loops", "_clip_columns_loops", "_law_frobenius_loops", "_matvec_add",
+            "_sym_matvec", "_offsets_loops", "_command_loops", "_hidden_loops", "_switching_loops", "_network_loops")
+
+
+# -- backend ----------------------------------------------------------------------------------------------
+def _compile():
+    """(backend name, hybrid_step, ctc_accel): numba's compiled loops when available and not disabled."""
+    choice = os.environ.get("HYBRIDCTL_KERNELS", "auto").strip().lower()
+    if choice not in ("auto", "numba", "numpy"):
+        from ..errors import ParameterError
+
+        raise ParameterError(f"HYBRIDCTL_KERNELS must be 'auto', 'numba' or 'numpy', got {choice!r}")
+    if choice != "numpy":
+        try:
+            import numba
+        except ImportError:
+            if choice == "numba":
+                from ..errors import OptionalDependencyError
+
+                raise OptionalDependencyError(
+                    'HYBRIDCTL_KERNELS=numba needs numba: pip install "hybridctl[fast]"') from None
+        else:
+            jit = numba.njit(cache=True, nogil=True)
+            # the loops call these helpers through the module's globals: jitted first, then the callers
+            g = globals()
+            for name in _HELPERS:
+                g[name] = jit(g[name])
+            return "numba", jit(hybrid_step_loops), jit(ctc_accel_loops)
+    return "numpy", hybrid_step_numpy, ctc_accel_numpy
+
+
+BACKEND, hybrid_step, ctc_accel = _compile()
+
+__all__ = ["BACKEND", "BLOCKS", "ROWS", "pack_constants", "block", "new_state", "forget_pending", "norm", "weights",
+           "set_weights", "error_slot", "hybrid_step", "hybrid_step_numpy", "hybrid_step_loops", "ctc_accel",
+           "ctc_accel_numpy", "ctc_accel_loops"]

@@ -254,3 +254,44 @@ def test_kernel_env_choice(tmp_path):
 def test_numba_backend_is_compiled():
     assert K.BACKEND == "numba"
     assert hasattr(K.hybrid_step, "signatures") and hasattr(K.ctc_accel, "signatures")
+
+
+@pytest.mark.parametrize("name", ["two_link", "panda"])
+def test_lean_plant_step_is_identical(name):
+    """The compiled RK4 arithmetic, clamp and divergence check give bit-identical runs to the numpy step."""
+    from hybridctl.plants import PinocchioPlant
+
+    exp = hc.presets[name].experiment(T=1.0)
+    runs = []
+    for lean in (False, True):
+        plant = PinocchioPlant(exp.actual, lean=lean, substeps=2)
+        assert plant._lean == (lean and K.PLANT_KERNELS is not None)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            runs.append(exp.run(exp.controller("hybrid"), plant=plant, progress=False))
+    a, b = runs
+    for field in ("q", "v", "tau", "tau_cmd", "e"):
+        np.testing.assert_array_equal(getattr(a, field), getattr(b, field), err_msg=field)
+    np.testing.assert_array_equal(a.saturation["count"], b.saturation["count"])
+    np.testing.assert_array_equal(a.saturation["max_excess"], b.saturation["max_excess"])
+
+
+@numba_only
+def test_lean_clamp_and_divergence(two_link):
+    """NaN torque goes through the clamp (as with numpy), and the lean step reports the divergence."""
+    from hybridctl.plants import PinocchioPlant
+
+    lean, ref = (PinocchioPlant(two_link, torque_limits=5.0, lean=x, max_velocity=10.0) for x in (True, False))
+    for tau in ([1.0, -7.0], [np.nan, 9.0], [6.0, np.inf]):
+        np.testing.assert_array_equal(lean.limit(np.array(tau)), ref.limit(np.array(tau)))
+    np.testing.assert_array_equal(lean.saturation_count, ref.saturation_count)
+    np.testing.assert_array_equal(lean.saturation_excess, ref.saturation_excess)
+    for plant in (lean, ref):
+        plant.reset(np.zeros(2), np.array([0.0, 9.99]))
+        plant.step(np.array([0.0, 1e6]), 0.0, 1e-3)
+        assert plant.diverged()
+        plant.reset(np.zeros(2), np.zeros(2))
+        assert not plant.diverged()
+        plant.step(np.array([np.nan, 0.0]), 0.0, 1e-3)
+        assert plant.diverged()
+    assert lean.divergence() == ref.divergence()

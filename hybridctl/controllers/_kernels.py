@@ -27,6 +27,11 @@ Two implementations of each kernel, with the same arguments and results: a plain
 first compile, about 2 s, happens once per machine). numba is optional (``pip install
 "hybridctl[fast]"``): without it, or with ``HYBRIDCTL_KERNELS=numpy``, :data:`BACKEND` is ``"numpy"``
 and the reference runs. The two agree to 1e-12 on random states (tests/test_kernels.py).
+
+The plant's lean step (:class:`~hybridctl.plants.PinocchioPlant` on arms whose joints are all revolute
+or prismatic) uses :func:`rk4_stage_loops`, :func:`rk4_finish_loops` and :func:`clamp_loops` the same
+way: the RK4 stage arithmetic, the divergence check and the torque clamp in three small calls per
+period, the same operations in the same order as the numpy step, so the two give identical states.
 """
 
 from __future__ import annotations
@@ -492,6 +497,83 @@ def ctc_accel_loops(q, v, q_d, v_d, a_d, kp, kv):
     return out
 
 
+# -- the plant's RK4 on a vector space (PinocchioPlant's lean step) ----------------------------------------
+#: Rows of the plant's RK4 work array: q, v, the stage's (q, v), a1, a2, a3, v2, v3, v4.
+RK_Q, RK_V, RK_QS, RK_VS, RK_A1, RK_A2, RK_A3, RK_V2, RK_V3, RK_V4 = range(10)
+
+
+def rk4_stage_loops(buf, a, i, h):
+    """Store stage ``i``'s acceleration (i = 1, 2, 3) and form the next stage's (q, v) in rows RK_QS, RK_VS.
+
+    The same operations, in the same order, as PinocchioPlant's RK4 with ``integrate(q, dq) = q + dq``
+    (exact for revolute and prismatic joints): stage 2 at (q + h/2 v, v + h/2 a1), stage 3 at
+    (q + h/2 v2, v + h/2 a2), stage 4 at (q + h v3, v + h a3).
+    """
+    n = buf.shape[1]
+    c = 0.5 * h if i < 3 else h
+    src = RK_V if i == 1 else (RK_V2 if i == 2 else RK_V3)
+    dst = RK_V2 if i == 1 else (RK_V3 if i == 2 else RK_V4)
+    for j in range(n):
+        buf[RK_A1 + i - 1, j] = a[j]
+        buf[RK_QS, j] = buf[RK_Q, j] + c * buf[src, j]
+        vs = buf[RK_V, j] + c * a[j]
+        buf[dst, j] = vs
+        buf[RK_VS, j] = vs
+
+
+def rk4_finish_loops(buf, a4, h, max_velocity):
+    """(q, v, diverged) after the step: q + h/6 (v + 2 v2 + 2 v3 + v4), v + h/6 (a1 + 2 a2 + 2 a3 + a4), new
+    arrays (also kept in rows RK_Q, RK_V); diverged when a value is not finite or |v_j| > max_velocity."""
+    n = buf.shape[1]
+    q = np.empty(n)
+    v = np.empty(n)
+    c = h / 6.0
+    ok = True
+    for j in range(n):
+        dq = buf[RK_V, j] + 2.0 * buf[RK_V2, j]
+        dq = dq + 2.0 * buf[RK_V3, j]
+        dq = dq + buf[RK_V4, j]
+        dv = buf[RK_A1, j] + 2.0 * buf[RK_A2, j]
+        dv = dv + 2.0 * buf[RK_A3, j]
+        dv = dv + a4[j]
+        q[j] = buf[RK_Q, j] + c * dq
+        v[j] = buf[RK_V, j] + c * dv
+        buf[RK_Q, j] = q[j]
+        buf[RK_V, j] = v[j]
+        if not (abs(v[j]) <= max_velocity and math.isfinite(q[j])):
+            ok = False
+    return q, v, not ok
+
+
+def rk4_start_loops(buf, q, v):
+    """Put the state (q, v) into rows RK_Q, RK_V (the first stage is evaluated at it)."""
+    for j in range(buf.shape[1]):
+        buf[RK_Q, j] = q[j]
+        buf[RK_V, j] = v[j]
+
+
+def clamp_loops(tau_cmd, limits, count, excess):
+    """``tau_cmd`` clamped to ±limits (a new array); per joint, counts the clamped periods and keeps the
+    largest excess |τ_cmd| − limit (PinocchioPlant.limit)."""
+    n = tau_cmd.shape[0]
+    tau = np.empty(n)
+    for j in range(n):
+        x = tau_cmd[j]
+        lim = limits[j]
+        y = x  # a NaN goes through, as with np.minimum / np.maximum
+        if y < -lim:
+            y = -lim
+        if y > lim:
+            y = lim
+        tau[j] = y
+        over = abs(x) - lim
+        if over > 0:
+            count[j] += 1
+            if over > excess[j]:
+                excess[j] = over
+    return tau
+
+
 #: The loops' helpers, jitted before the kernels that call them.
 _HELPERS = ("_law_step_loops", "_law_columns_loops", "_clip_columns_loops", "_law_frobenius_loops", "_matvec_add",
             "_sym_matvec", "_offsets_loops", "_command_loops", "_hidden_loops", "_switching_loops", "_network_loops")
@@ -499,7 +581,8 @@ _HELPERS = ("_law_step_loops", "_law_columns_loops", "_clip_columns_loops", "_la
 
 # -- backend ----------------------------------------------------------------------------------------------
 def _compile():
-    """(backend name, hybrid_step, ctc_accel): numba's compiled loops when available and not disabled."""
+    """(backend name, hybrid_step, ctc_accel, plant kernels or None): numba's compiled loops when available
+    and not disabled, else the numpy reference (and the plant's own numpy RK4)."""
     choice = os.environ.get("HYBRIDCTL_KERNELS", "auto").strip().lower()
     if choice not in ("auto", "numba", "numpy"):
         from ..errors import ParameterError
@@ -520,12 +603,14 @@ def _compile():
             g = globals()
             for name in _HELPERS:
                 g[name] = jit(g[name])
-            return "numba", jit(hybrid_step_loops), jit(ctc_accel_loops)
-    return "numpy", hybrid_step_numpy, ctc_accel_numpy
+            plant = tuple(jit(f) for f in (rk4_start_loops, rk4_stage_loops, rk4_finish_loops, clamp_loops))
+            return "numba", jit(hybrid_step_loops), jit(ctc_accel_loops), plant
+    return "numpy", hybrid_step_numpy, ctc_accel_numpy, None
 
 
-BACKEND, hybrid_step, ctc_accel = _compile()
+BACKEND, hybrid_step, ctc_accel, PLANT_KERNELS = _compile()
 
 __all__ = ["BACKEND", "BLOCKS", "ROWS", "pack_constants", "block", "new_state", "forget_pending", "norm", "weights",
            "set_weights", "error_slot", "hybrid_step", "hybrid_step_numpy", "hybrid_step_loops", "ctc_accel",
-           "ctc_accel_numpy", "ctc_accel_loops"]
+           "ctc_accel_numpy", "ctc_accel_loops", "PLANT_KERNELS", "rk4_start_loops", "rk4_stage_loops",
+           "rk4_finish_loops", "clamp_loops"]

@@ -31,6 +31,12 @@ from ..models import RobotModel, as_robot_model
 from .unmodelled import FRICTION_VELOCITY, smooth_friction, unmodelled_spec
 
 
+def _plant_kernels():
+    from ..controllers import _kernels  # imported late: the controllers package imports this one's siblings
+
+    return _kernels.PLANT_KERNELS
+
+
 def torque_limits_of(robot: RobotModel, torque_limits=None) -> np.ndarray:
     """The (nv,) torque limits [N·m] (inf: none) that ``torque_limits`` asks for on ``robot``.
 
@@ -72,13 +78,16 @@ class PinocchioPlant:
         The ``actual`` model itself is not changed (the armature goes into a copy).
     friction_velocity:
         Regularisation v_s [rad/s] of the smooth Coulomb friction −F_c tanh(q̇ / v_s) (default 0.01).
+    lean:
+        Use the compiled RK4 arithmetic, divergence check and clamp where they give the same numbers
+        (numba installed, all joints revolute or prismatic, no unmodelled torque); False: the numpy step.
     """
 
     name = "pinocchio"
     integrator = "RK4 (pinocchio.aba, pinocchio.integrate), zero-order hold"
 
     def __init__(self, actual, *, substeps: int = 1, torque_limits=None, max_velocity: float = 1e4,
-                 unmodelled=None, friction_velocity: float = FRICTION_VELOCITY):
+                 unmodelled=None, friction_velocity: float = FRICTION_VELOCITY, lean: bool = True):
         self.robot = as_robot_model(actual)
         self.model = self.robot.model
         self.substeps = count(substeps, "substeps")
@@ -97,6 +106,21 @@ class PinocchioPlant:
         self.q = np.asarray(pin.neutral(self.model), dtype=float)
         self.v = np.zeros(self.model.nv)
         self._reset_counts()
+        self._setup_lean(bool(lean))
+
+    def _setup_lean(self, lean: bool) -> None:
+        """The compiled RK4 arithmetic, divergence check and clamp (:mod:`hybridctl.controllers._kernels`),
+        where they give the same numbers: numba present, every joint revolute or prismatic (integrate is
+        q + dq), no unmodelled torque."""
+        from ..controllers._common import is_vector_space
+
+        kernels = _plant_kernels()
+        self._lean = lean and kernels is not None and self._passive is None and is_vector_space(self.model)
+        if self._lean:
+            self._k_start, self._k_stage, self._k_finish, self._k_clamp = kernels
+            self._rk = np.zeros((10, self.model.nv))
+            self._qs, self._vs = self._rk[2], self._rk[3]  # the stage state, written in place by the kernel
+        self._checked = None  # (q, v, diverged) of the last lean step
 
     def _install_unmodelled(self, um) -> None:
         if np.any(um.armature):
@@ -131,11 +155,15 @@ class PinocchioPlant:
             raise ParameterError(f"q0 and v0 must be finite, got q0={q}, v0={v}")
         self.q, self.v = q.copy(), v.copy()
         self._reset_counts()
+        self._checked = None
 
     def limit(self, tau_cmd: np.ndarray) -> np.ndarray:
         """The torque that reaches the arm: ``tau_cmd`` clamped to the limits, counted per joint."""
         if not self._clamp:
             return tau_cmd
+        if self._lean:
+            return self._k_clamp(np.asarray(tau_cmd, dtype=float), self.limits, self.saturation_count,
+                                 self.saturation_excess)
         tau = np.minimum(np.maximum(tau_cmd, self._neg_limits), self.limits)
         over = np.abs(tau_cmd) - self.limits
         hit = over > 0
@@ -173,6 +201,9 @@ class PinocchioPlant:
             if passive is not None:  # unmodelled joint torque, at each stage's velocity
                 q, v = self._rk4_passive(q, v, tau + d0, tau + d1, tau + d2, h)
                 continue
+            if self._lean:
+                q, v = self._rk4_lean(q, v, tau + d0, tau + d1, tau + d2, h)
+                continue
             a1 = aba(model, data, q, v, tau + d0)
             v2 = v + 0.5 * h * a1
             a2 = aba(model, data, integrate(model, q, 0.5 * h * v), v2, tau + d1)
@@ -184,6 +215,20 @@ class PinocchioPlant:
             v = v + (h / 6.0) * (a1 + 2.0 * a2 + 2.0 * a3 + a4)
         self.q, self.v = q, v
         return d_first
+
+    def _rk4_lean(self, q, v, u0, u1, u2, h):
+        """One RK4 step by the compiled stage arithmetic (the same numbers as the numpy step)."""
+        model, data, aba, rk, stage = self.model, self.data, pin.aba, self._rk, self._k_stage
+        checked = self._checked
+        if checked is None or checked[0] is not q or checked[1] is not v:
+            self._k_start(rk, q, v)
+        qs, vs = self._qs, self._vs
+        stage(rk, aba(model, data, q, v, u0), 1, h)
+        stage(rk, aba(model, data, qs, vs, u1), 2, h)
+        stage(rk, aba(model, data, qs, vs, u1), 3, h)
+        q, v, diverged = self._k_finish(rk, aba(model, data, qs, vs, u2), h, self.max_velocity)
+        self._checked = (q, v, diverged)
+        return q, v
 
     def _rk4_passive(self, q, v, u0, u1, u2, h):
         """One RK4 step with the unmodelled torque added at every stage (u0, u1, u2: τ + τ_d at t, t+h/2, t+h)."""
@@ -202,6 +247,9 @@ class PinocchioPlant:
     def diverged(self) -> bool:
         """True when the state is non-finite or a joint is faster than ``max_velocity``."""
         q, v = self.q, self.v
+        checked = self._checked
+        if checked is not None and checked[0] is q and checked[1] is v:  # found by the lean step
+            return checked[2]
         return not (np.isfinite(q).all() and np.isfinite(v).all() and np.abs(v).max() <= self.max_velocity)
 
     def divergence(self) -> dict:

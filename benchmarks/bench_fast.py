@@ -13,7 +13,8 @@ Run by hand (not a test):  python benchmarks/bench_fast.py [--repeats 3] [--swee
 (d) ``simulate_batch`` of N Panda plants against N single runs, per sample-step.
 
 Each ratio is measured ``--repeats`` times in one run (the machine is shared): the table gives the
-median and the spread (min–max).
+median and the spread (min–max). (a), (b) and (d) time this process's CPU (``time.process_time``), so
+that other processes on the shared cores do not enter the ratios; (c) is wall time (several processes).
 """
 
 from __future__ import annotations
@@ -34,13 +35,16 @@ import hybridctl as hc
 PANDA_LOCK = ["panda_finger_joint1", "panda_finger_joint2"]
 
 
+clock = time.process_time  # this process's CPU time: the other engineers' processes do not count
+
+
 def best(fn, repeat: int = 5) -> float:
-    """Best wall time of ``fn()`` over ``repeat`` calls [s]."""
+    """Best CPU time of ``fn()`` over ``repeat`` calls [s]."""
     out = []
     for _ in range(repeat):
-        t0 = time.perf_counter()
+        t0 = clock()
         fn()
-        out.append(time.perf_counter() - t0)
+        out.append(clock() - t0)
     return min(out)
 
 
@@ -109,9 +113,9 @@ def ratio_b(name: str, T: float = 5.0) -> tuple[float, float, float]:
     exp.run(ctrl, T=0.05, progress=False)  # warm (kernels compiled or loaded from the cache)
     walls = []
     for _ in range(2):
-        t0 = time.perf_counter()
+        t0 = clock()
         r = exp.run(ctrl, progress=False)
-        walls.append(time.perf_counter() - t0)
+        walls.append(clock() - t0)
     plant_model = exp.make_plant().model
     fl = floor_of(r, plant_model)
     return min(walls), fl, min(walls) / fl
@@ -146,14 +150,14 @@ def ratio_d(n: int = 16, T: float = 1.0) -> tuple[float, float, float]:
 
     kw = dict(q0=exp.q0, v0=exp.v0, dt=exp.dt, disturbance=exp.disturbance)
     simulate_batch(plants[:2], factory, exp.reference, T=0.05, **kw)
-    t0 = time.perf_counter()
+    t0 = clock()
     simulate_batch(plants, factory, exp.reference, T=T, **kw)
-    t_batch = time.perf_counter() - t0
+    t_batch = clock() - t0
     ctrls = [factory() for _ in plants]
-    t0 = time.perf_counter()
+    t0 = clock()
     for p, c in zip(plants, ctrls):
         hc.simulate(p, c, exp.reference, T=T, progress=False, **kw)
-    t_single = time.perf_counter() - t0
+    t_single = clock() - t0
     steps = n * round(T / exp.dt)
     return t_batch / steps * 1e6, t_single / steps * 1e6, t_single / t_batch
 

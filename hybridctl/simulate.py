@@ -82,6 +82,7 @@ class _Log:
         self.parts: dict[str, np.ndarray] = {}
         self.signals: dict[str, np.ndarray] = {}
         self._sinks: dict[str, np.ndarray] = {}
+        self._blocks: dict[tuple, np.ndarray] = {}
         self.N, self.dt = N, dt
 
     def record_parts(self, k: int, parts: dict) -> None:
@@ -95,6 +96,24 @@ class _Log:
                 self._sinks[name] = arr
             arr[k] = val
 
+    def record_block(self, k: int, names: tuple, rows: np.ndarray, signals: dict) -> None:
+        """The parts ``names`` as the rows of one (len(names), n) array (one copy), and scalar ``signals``."""
+        blk = self._blocks.get(names)
+        if blk is None:
+            if any(name in self._sinks for name in names):  # logged one by one before: go on that way
+                self.record_parts(k, {**dict(zip(names, rows)), **signals})
+                return
+            blk = self._blocks[names] = np.zeros((self.N, *rows.shape))
+            for i, name in enumerate(names):
+                self.parts[name] = self._sinks[name] = blk[:, i]
+        blk[k] = rows
+        for name, val in signals.items():
+            arr = self._sinks.get(name)
+            if arr is None:
+                self.record_parts(k, {name: val})
+            else:
+                arr[k] = val
+
     def result(self, k_done: int, model, **fields) -> SimResult:
         n = k_done + 1
         if model.nq != model.nv:
@@ -104,7 +123,7 @@ class _Log:
         return SimResult(
             t=self.t[:n], q=self.q[:n], v=self.v[:n], q_d=self.q_d[:n], v_d=self.v_d[:n], a_d=self.a_d[:n],
             e=E, edot=self.v[:n] - self.v_d[:n], tau=self.tau[:k_done], tau_cmd=self.tau_cmd[:k_done],
-            tau_d=self.tau_d[:k_done], parts={k: a[:k_done] for k, a in self.parts.items()},
+            tau_d=self.tau_d[:k_done], parts={k: np.ascontiguousarray(a[:k_done]) for k, a in self.parts.items()},
             signals={k: a[:k_done] for k, a in self.signals.items()}, **fields)
 
 
@@ -152,6 +171,9 @@ def _reference(reference, t: float, nq: int, nv: int):
     except (TypeError, ValueError):
         raise TrajectoryError(f"reference returned {type(out).__name__} at t={t:.6g} s, expected (q_d, v_d, a_d)") \
             from None
+    if type(qd) is np.ndarray and type(vd) is np.ndarray and type(ad) is np.ndarray \
+            and qd.shape == (nq,) and vd.shape == ad.shape == (nv,):  # the common case, without np.shape's cost
+        return qd, vd, ad
     if np.shape(qd) != (nq,) or np.shape(vd) != (nv,) or np.shape(ad) != (nv,):
         raise TrajectoryError(f"reference returned shapes {np.shape(qd)}, {np.shape(vd)}, {np.shape(ad)} at "
                               f"t={t:.6g} s, expected ({nq},), ({nv},), ({nv},)")
@@ -167,9 +189,11 @@ def _loop(plant, controller, reference, measure, dist, log: _Log, ref0, callback
     N, dt = log.N, log.dt
     nq, nv = log.q.shape[1], log.v.shape[1]
     has_parts = callable(getattr(controller, "parts", None))
+    rows_of = getattr(controller, "parts_rows", None)  # optional: the parts as one array (one copy to log)
+    ts = log.t.tolist()  # Python floats: cheaper to index and to pass than numpy scalars (the same values)
     qd, vd, ad = ref0
     for k in range(N + 1):
-        t = log.t[k]
+        t = ts[k]
         if k > 0:
             qd, vd, ad = _reference(reference, t, nq, nv)
         q, v = plant.q, plant.v
@@ -186,7 +210,11 @@ def _loop(plant, controller, reference, measure, dist, log: _Log, ref0, callback
         log.tau_cmd[k] = tau_c
         tau = log.tau[k] = plant.limit(tau_c)
         if has_parts:
-            log.record_parts(k, controller.parts())
+            block = rows_of() if rows_of is not None else None
+            if block is None:
+                log.record_parts(k, controller.parts())
+            else:
+                log.record_block(k, *block)
         try:
             log.tau_d[k] = plant.step(tau, t, dt, dist)
         except SourceError as exc:  # a bad disturbance value: keep the run so far

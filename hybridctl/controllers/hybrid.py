@@ -58,6 +58,9 @@ PAPER = dict(Kp=100.0, Kv=50.0, Q=20.0, R=10.0, gamma=0.4, xi=1.0, mu=1.0, zeta=
 
 TERMS = ("nn", "hinf", "vsc")
 
+#: The parts of :meth:`HybridController.parts_rows`, in row order (rows 1–6 of the kernel's result).
+PART_ROWS = ("tau0", "u_n", "u_h", "u_s", "u_w", "s")
+
 
 class PaperPWarning(UserWarning):
     """A P that does not satisfy (17) is in use."""
@@ -633,6 +636,14 @@ class HybridController(ControllerBase):
         o = _kernels.S_HEADER + p * n + n
         return float(ST[_kernels.S_T]), ST[o:o + p].copy(), ST[o + p:o + p + n].copy()
 
+    def parts_rows(self):
+        """The last update's parts as ``(PART_ROWS, rows (6, n), {"W_norm": ‖W‖_F})``, the same values as
+        :meth:`parts` in one array (the simulator logs it in one copy); None after a reference update."""
+        out = self._out
+        if out is None:
+            return None
+        return PART_ROWS, out[1:7], {"W_norm": float(self._ST[_kernels.S_NORM])}
+
     def parts(self) -> dict:
         """τ0, u_n, u_h, u_s, u_w and s of the last update (each (n,)), and ‖W‖_F."""
         out = self._out
@@ -780,5 +791,6 @@ ABLATIONS = {"ctc_nn": ("nn",), "ctc_hinf": ("hinf",), "ctc_vsc": ("vsc",)}
 make_ctc_nn, make_ctc_hinf, make_ctc_vsc = (_ablation(k, v) for k, v in ABLATIONS.items())
 
 __all__ = ["HybridController", "HybridConfig", "designed_config", "paper_config", "PAPER", "PAPER_P", "TERMS",
-           "FIELDS", "PaperPWarning", "network_input", "nominal_torque_scale", "input_normalisation", "ABLATIONS",
+           "FIELDS", "PART_ROWS", "PaperPWarning", "network_input", "nominal_torque_scale", "input_normalisation",
+           "ABLATIONS",
            "make", "make_paper", "make_ctc_nn", "make_ctc_hinf", "make_ctc_vsc"]

@@ -102,6 +102,7 @@ class PinocchioPlant:
         self._clamp = bool(np.any(np.isfinite(self.limits)))
         self._neg_limits = -self.limits
         self._zero = np.zeros(self.model.nv)
+        self._shape = (self.model.nv,)
         self._last_disturbance = ()
         self.q = np.asarray(pin.neutral(self.model), dtype=float)
         self.v = np.zeros(self.model.nv)
@@ -174,6 +175,8 @@ class PinocchioPlant:
 
     def _disturbance(self, disturbance, t: float) -> np.ndarray:
         d = disturbance(t)
+        if type(d) is np.ndarray and d.shape == self._shape:  # the common case, without np.shape's cost
+            return d
         if np.shape(d) != (self.model.nv,):
             raise SourceError(f"disturbance returned shape {np.shape(d)} at t={t:.6g} s, expected ({self.model.nv},)",
                               source="disturbance", time=float(t))

@@ -89,6 +89,38 @@ Selection rule (``objective=``)
     the surface is whatever P happens to give (for the designed two-link structure: rate 2.02 for
     ``"margin"``, 1.28 for ``"boundary"``, against the CTC's slow pole 2.09).
 
+Units and scale
+---------------
+(17) is homogeneous: dividing Q, R by α and E_a, E_b, γ by √α and multiplying D by √α gives
+Q̄ → Q̄/α, C → αC and 𝓛(αP') = α𝓛'(P'). When ‖Q̄‖₂/‖C‖₂ lies outside [10⁻⁶, 10⁶] the design is
+solved on data normalised by α = 4ᵏ (exact in binary) so that the two are balanced, and P = αP' is
+verified in the original units; inside that range (every configuration of the package) nothing is
+rescaled. The accepted rounding residual is rtol·‖Q̄‖₂, the size of the constant term of (17).
+A numerical failure is never reported as infeasibility: before :class:`~hybridctl.errors.InfeasibleDesign`
+is raised, the stabilising solutions of 𝓛(P) = −τI (τ = ‖Q̄‖₂·10⁻¹ … 10⁻⁸) are tried as
+certificates in numpy; if one satisfies (17), a :class:`~hybridctl.errors.SolverError` saying so is
+raised instead. (With Q → 0 alone, Q̄ = Q + μ⁻²E_aᵀE_a can become singular; the ``"margin"`` centre,
+defined in X = P⁻¹, then runs off to X → ∞, while ``"boundary"`` (P = V2 V1⁻¹ from the Hamiltonian)
+and ``"surface"`` (P coordinates) still return verified designs.)
+
+Decoupled joints
+----------------
+With diagonal gains, Q, R, E_a = α[Kp, Kv], E_b = αI and D = [0; I] (the designed configuration),
+every matrix of (17) has diagonal n×n blocks, so in the per-joint order (e_j, ė_j) the problem is n
+independent 2×2 ones. In general the joints split into the connected components of the pattern of
+A0, C, Q, Q̄, R (and Λ for ``"surface"``); call the state indices of component c ``I_c = [J_c, n + J_c]``.
+Restricting P (or X) to the block-diagonal form loses nothing: for S = diag(σ, σ) with σ = ±1
+constant on each component, S commutes with the data, so X ↦ S X S maps {f(X) ⪯ −t I, X ≻ 0}, the
+barrier and the surface constraint ``P_ve = P_vv Λ`` onto themselves. The average of S X S over all
+2^r such S is X with its cross-component entries zeroed; it is feasible with the same t (the set is
+convex), so the largest margin t* is attained block-diagonally and equals the smallest t* of the
+blocks; the analytic centres and the stabilising Riccati solution are unique, hence S-invariant,
+hence block diagonal, and the barrier separates into a sum over blocks. So each distinct block is
+solved once (2×2 for the designed configuration instead of one 2n×2n SDP), with the blocks sharing
+t*, and P is assembled and verified in numpy on the full (17). For n ≤ 7 (every bundled robot) the
+full formulation is kept, so those results are unchanged bit for bit; the tests check that both
+formulations give the same P to solver tolerance.
+
 Feasibility helpers
 -------------------
 :func:`min_feasible_gamma` (γ⁻² enters C linearly: one LMI maximising g = γ⁻²) and
@@ -109,6 +141,7 @@ import numpy as np
 import scipy.linalg as sla
 
 from ._validate import as_matrix, as_spd, positive
+from .controllers.ctc import check_gains, error_matrices
 from .errors import InfeasibleDesign, ParameterError, ShapeError, SolverError
 
 __all__ = [
@@ -132,7 +165,8 @@ SOLVERS = ("CLARABEL", "SCS")
 
 _SCALES = ("D", "both")
 _METHODS = ("lmi", "riccati")
-_DEFAULT_RTOL = 1e-7  # accepted positive residual of (17), relative to ‖Q‖₂
+_DEFAULT_RTOL = 1e-7  # accepted positive residual of (17), relative to ‖Q̄‖₂ = ‖Q + μ⁻²E_aᵀE_a‖₂
+_BALANCED = 1e6  # ‖Q̄‖₂ / ‖C‖₂ within [1/_BALANCED, _BALANCED]: solved as given, else normalised
 _IMAG_AXIS_TOL = 1e-10  # |Re λ(H)| below this (relative to ‖H‖₁) counts as on the imaginary axis
 
 
@@ -198,17 +232,8 @@ def _as_n(n) -> int:
 
 def _error_matrices(n: int, Kp, Kv) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """Kp, Kv as (n, n) and A0 = [[0, I], [−Kp, −Kv]] (Hurwitz, else ParameterError), B0 = [[0], [I]]."""
-    Kp = as_matrix(Kp, n, "Kp")
-    Kv = as_matrix(Kv, n, "Kv")
-    A0 = np.block([[np.zeros((n, n)), np.eye(n)], [-Kp, -Kv]])
-    B0 = np.vstack([np.zeros((n, n)), np.eye(n)])
-    eig = np.linalg.eigvals(A0)
-    if eig.real.max() >= -1e-12 * max(1.0, np.linalg.norm(A0, 1)):
-        raise ParameterError(
-            "A0 = [[0, I], [-Kp, -Kv]] must be Hurwitz (all roots of det(s²I + Kv s + Kp) in the open "
-            f"left half-plane); its eigenvalues are {np.round(np.sort_complex(eig), 6).tolist()} "
-            f"(largest real part {eig.real.max():.6g}) for Kp={Kp.tolist()}, Kv={Kv.tolist()}"
-        )
+    Kp, Kv = check_gains(Kp, Kv, n)
+    A0, B0 = error_matrices(Kp, Kv)
     return Kp, Kv, A0, B0
 
 
@@ -389,7 +414,7 @@ class HinfDesign:
     Eb: np.ndarray
     """Uncertainty input matrix E_b of Assumption 4, shape (k, n)."""
     residual: float
-    """λ_max(𝓛(P)) of (17), recomputed in numpy at construction; ≤ 0 (or ≤ rtol·‖Q‖₂, reported in status)."""
+    """λ_max(𝓛(P)) of (17), recomputed in numpy at construction; ≤ 0 (or ≤ rtol·‖Q + μ⁻²E_aᵀE_a‖₂, in status)."""
     status: str
     """cvxpy status (or ``"stabilizing_solution"``), plus a note if a tiny residual > 0 was accepted."""
     solver: str
@@ -458,17 +483,19 @@ class HinfDesign:
 
 
 def _riccati(
-    s: _Structure, g: float, d_scale: float = 1.0, ea_scale: float = 1.0, shift: float = 0.0
+    s: _Structure, g: float, d_scale: float = 1.0, ea_scale: float = 1.0, shift: float = 0.0, q_shift: float = 0.0
 ) -> tuple[np.ndarray | None, np.ndarray | None, str]:
     """Maximal solution X₊ of f(X) + shift·I = 0 and P = X₊⁻¹ for γ⁻² = g: (X₊, P, "stabilizing_solution").
 
     ``shift = 0`` gives the stabilising solution of 𝓛(P) = 0 (objective ``"boundary"``); ``shift = τ``
     gives the largest X with ``X 𝓛(P) X ⪯ −τ I``. Returns (None, None, reason) when no X₊ ≻ 0 exists,
-    i.e. when (17) (with the shift) is not strictly feasible.
+    i.e. when (17) (with the shift) is not strictly feasible. ``q_shift = τ`` adds τI to Q̄, so that
+    P solves 𝓛(P) = −τI. When X₊ is unbounded (V2 numerically singular: Q̄ nearly singular), X₊ is
+    None but P = V2 V1⁻¹ is still returned if V1 is well conditioned and P ≻ 0.
     """
     m = 2 * s.n
     C = s.C(g, d_scale) + shift * np.eye(m)
-    Qb = s.Qbar(ea_scale)
+    Qb = s.Qbar(ea_scale) if q_shift == 0 else s.Qbar(ea_scale) + q_shift * np.eye(m)
     H = np.block([[s.A0, C], [-Qb, -s.A0.T]])
     eig = np.linalg.eigvals(H)
     min_re = float(np.abs(eig.real).min()) if np.all(np.isfinite(eig)) else 0.0
@@ -490,7 +517,7 @@ def _riccati(
     V1, V2 = U[:m, :m], U[m:, :m]
     # X₊ = V1 V2⁻¹; V2 is invertible when H has no imaginary eigenvalue (definite quadratic term Q̄).
     if np.linalg.cond(V2) > 1e12:
-        return None, None, f"the stable subspace is ill-conditioned (cond V2 = {np.linalg.cond(V2):.3g})"
+        return None, *_riccati_p_only(V1, V2)
     X = np.linalg.solve(V2.T, V1.T).T
     X = 0.5 * (X + X.T)
     lam = np.linalg.eigvalsh(X)
@@ -505,6 +532,18 @@ def _riccati(
         )
     P = np.linalg.solve(V1.T, V2.T).T  # = X₊⁻¹, computed from the subspace directly
     return X, 0.5 * (P + P.T), "stabilizing_solution"
+
+
+def _riccati_p_only(V1: np.ndarray, V2: np.ndarray) -> tuple[np.ndarray | None, str]:
+    """P = V2 V1⁻¹ when X₊ = V1 V2⁻¹ is numerically unbounded: (P, status) or (None, reason)."""
+    why = f"the stable subspace is ill-conditioned (cond V2 = {np.linalg.cond(V2):.3g})"
+    if np.linalg.cond(V1) > 1e12:
+        return None, why + f" and cond V1 = {np.linalg.cond(V1):.3g}"
+    P = np.linalg.solve(V1.T, V2.T).T
+    P = 0.5 * (P + P.T)
+    if np.linalg.eigvalsh(P).min() <= 0:
+        return None, why + f"; P = V2 V1⁻¹ is not positive definite (λ_min = {np.linalg.eigvalsh(P).min():.3g})"
+    return P, "stabilizing_solution (X₊ unbounded: P = V2 V1⁻¹ is nearly singular)"
 
 
 def _riccati_feasible(s: _Structure, g: float, d_scale: float = 1.0, ea_scale: float = 1.0) -> bool:
@@ -680,42 +719,225 @@ def default_surface(Kp: np.ndarray, Kv: np.ndarray) -> np.ndarray:
     return np.diag(slow)
 
 
-def _solve_surface(s: _Structure, g: float, Lam: np.ndarray, theta: float, solver: str):
-    """Stages 1 and 2 of ``"surface"`` (P-coordinate LMI). Returns (status, t*, P or None, note)."""
-    import cvxpy as cp
+class _SurfaceLMI:
+    """The P-coordinate LMI of ``"surface"`` for one structure: stage 1 (max t) and stage 2 (centre)."""
 
-    n, m = s.n, 2 * s.n
-    C = s.C(g)
-    w, V = np.linalg.eigh(C)
-    if w.min() < -1e-9 * max(1.0, abs(w).max()):
-        raise ParameterError(
-            "objective='surface' needs C = B0(γ⁻²I − 2R⁻¹ + ζ²R⁻¹EbᵀEbR⁻¹)B0ᵀ + (ξ⁻²+μ²+ζ⁻²)DDᵀ ⪰ 0 "
-            f"(its smallest eigenvalue is {w.min():.4g}); use objective='margin' or a smaller gamma")
-    keep = w > 1e-12 * max(1.0, w.max())
-    Ch = V[:, keep] * np.sqrt(w[keep])  # C = Ch Chᵀ
-    Qb = s.Qbar()
-    P = cp.Variable((m, m), symmetric=True)
-    t = cp.Variable()
+    def __init__(self, s: _Structure, g: float, Lam: np.ndarray):
+        import cvxpy as cp
 
-    def block(tv):
-        top = P @ s.A0 + s.A0.T @ P + Qb + tv * np.eye(m)
+        n, m = s.n, 2 * s.n
+        C = s.C(g)
+        w, V = np.linalg.eigh(C)
+        if w.min() < -1e-9 * max(1.0, abs(w).max()):
+            raise ParameterError(
+                "objective='surface' needs C = B0(γ⁻²I − 2R⁻¹ + ζ²R⁻¹EbᵀEbR⁻¹)B0ᵀ + (ξ⁻²+μ²+ζ⁻²)DDᵀ ⪰ 0 "
+                f"(its smallest eigenvalue is {w.min():.4g}); use objective='margin' or a smaller gamma")
+        keep = w > 1e-12 * max(1.0, w.max())
+        self.Ch = V[:, keep] * np.sqrt(w[keep])  # C = Ch Chᵀ
+        self.s, self.m, self.Qb = s, m, s.Qbar()
+        self.P = cp.Variable((m, m), symmetric=True)
+        self.cons = [self.P[n:, :n] == self.P[n:, n:] @ Lam, self.P >> 0]
+
+    def block(self, tv):
+        """[[P A0 + A0ᵀ P + Q̄ + t I, P C_h], [C_hᵀ P, −I]] as a symmetric cvxpy expression."""
+        import cvxpy as cp
+
+        P, A0, Ch = self.P, self.s.A0, self.Ch
+        top = P @ A0 + A0.T @ P + self.Qb + tv * np.eye(self.m)
         return _sym(cp.bmat([[top, P @ Ch], [Ch.T @ P, -np.eye(Ch.shape[1])]]))
 
-    cons = [P[n:, :n] == P[n:, n:] @ Lam, P >> 0]
-    prob = cp.Problem(cp.Maximize(t), [block(t) << 0, *cons])
-    status = _solve(prob, solver)
-    if status not in _OK or t.value is None:
-        return status, None, None, ""
-    t_star = float(t.value)
-    if t_star <= 0:
+    def max_margin(self, solver: str) -> tuple[str, float | None]:
+        """Stage 1: (status, t*) of max t s.t. block(t) ⪯ 0 and the surface constraint."""
+        import cvxpy as cp
+
+        t = cp.Variable()
+        status = _solve(cp.Problem(cp.Maximize(t), [self.block(t) << 0, *self.cons]), solver)
+        return status, (None if status not in _OK or t.value is None else float(t.value))
+
+    def centre(self, tau: float, solver: str) -> tuple[str, np.ndarray | None]:
+        """Stage 2: (status, P) of max log det(−block(τ)) + log det P under the surface constraint."""
+        import cvxpy as cp
+
+        prob = cp.Problem(cp.Maximize(cp.log_det(-self.block(tau)) + cp.log_det(self.P)), self.cons)
+        status = _solve(prob, solver)
+        if status not in _OK or self.P.value is None:
+            return status, None
+        return status, 0.5 * (self.P.value + self.P.value.T)
+
+
+def _solve_surface(s: _Structure, g: float, Lam: np.ndarray, theta: float, solver: str):
+    """Stages 1 and 2 of ``"surface"`` (P-coordinate LMI). Returns (status, t*, P or None, note)."""
+    lmi = _SurfaceLMI(s, g, Lam)
+    status, t_star = lmi.max_margin(solver)
+    if t_star is None or t_star <= 0:
         return status, t_star, None, ""
-    M = block(theta * t_star)
-    prob2 = cp.Problem(cp.Maximize(cp.log_det(-M) + cp.log_det(P)), cons)
-    status2 = _solve(prob2, solver)
-    if status2 not in _OK or P.value is None:
+    status2, Pv = lmi.centre(theta * t_star, solver)
+    if Pv is None:
         return status2, t_star, None, ""
-    Pv = 0.5 * (P.value + P.value.T)
     return status, t_star, Pv, f"{status}; analytic centre ({status2})"
+
+
+# --------------------------------------------------------------------------------------------------
+# Decoupled joints: (17) as independent blocks
+# --------------------------------------------------------------------------------------------------
+
+_DENSE_MAX_N = 7
+"""Up to this n (every bundled robot: two-link, UR5, Panda) the full 2n×2n formulation is solved even
+when the joints decouple, so recorded results stay bit-for-bit; above it the blocks are solved apart."""
+
+
+@dataclass(frozen=True, eq=False)
+class _Split:
+    """Joints of a structure that (17) does not couple, grouped into blocks.
+
+    ``index[c]`` are the state indices ``[J_c, n + J_c]`` of block c, ``subs[u]`` the distinct
+    sub-structures (blocks with identical data share one), ``which[c]`` the sub-structure of block c,
+    ``surfaces[u]`` the Λ block of sub-structure u (None unless objective 'surface').
+    """
+
+    index: tuple
+    subs: tuple
+    which: tuple
+    surfaces: tuple
+
+    def assemble(self, n: int, parts) -> np.ndarray:
+        """The 2n×2n block-diagonal matrix (in the original state order) with block c = parts[which[c]]."""
+        out = np.zeros((2 * n, 2 * n))
+        for idx, u in zip(self.index, self.which):
+            out[np.ix_(idx, idx)] = parts[u]
+        return out
+
+    def describe(self) -> str:
+        return f"{len(self.index)} decoupled blocks, {len(self.subs)} distinct"
+
+
+def _coupling(s: _Structure, g: float, Lam) -> np.ndarray:
+    """n×n pattern: joints i, j are coupled when any of A0, C, Q, Q̄ (in any of the four n×n blocks),
+    R or Λ has an exactly nonzero (i, j) entry."""
+    n = s.n
+    W = np.abs(s.A0) + np.abs(s.C(g)) + np.abs(s.Qbar()) + np.abs(s.Q)
+    W = W[:n, :n] + W[:n, n:] + W[n:, :n] + W[n:, n:] + np.abs(s.R)
+    if Lam is not None:
+        W = W + np.abs(Lam)
+    return (W + W.T) != 0
+
+
+def _sub_structure(s: _Structure, J: np.ndarray) -> _Structure:
+    """The structure of the joints J alone; uncertainty channels that do not touch J are dropped
+    (they add nothing to D Dᵀ, E_aᵀE_a or E_bᵀE_b on J)."""
+    idx = np.concatenate([J, s.n + J])
+    D, Ea, Eb = s.D[idx], s.Ea[:, idx], s.Eb[:, J]
+    used = np.flatnonzero(np.any(D != 0, axis=0) | np.any(Ea != 0, axis=1) | np.any(Eb != 0, axis=1))
+    used = used if used.size else np.array([0])
+    return _Structure(
+        n=len(J), Kp=s.Kp[np.ix_(J, J)], Kv=s.Kv[np.ix_(J, J)], Q=s.Q[np.ix_(idx, idx)],
+        R=s.R[np.ix_(J, J)], D=D[:, used], Ea=Ea[used], Eb=Eb[used], xi=s.xi, mu=s.mu, zeta=s.zeta,
+        A0=s.A0[np.ix_(idx, idx)], B0=np.vstack([np.zeros((len(J), len(J))), np.eye(len(J))]),
+    )  # fmt: skip
+
+
+def _split(s: _Structure, g: float, Lam=None) -> _Split | None:
+    """The decoupled blocks of (17), or None when n ≤ _DENSE_MAX_N or the joints form one block.
+
+    Why no solution is lost (module docstring, "Decoupled joints"): with the data block diagonal,
+    S = diag(σ, σ), σ = ±1 per block, maps the feasible set, the barrier and the surface constraint
+    onto themselves; averaging over all S keeps feasibility (convexity) and zeroes the cross-block
+    entries, and the unique centre / Riccati solution is S-invariant, hence block diagonal.
+    """
+    if s.n <= _DENSE_MAX_N:
+        return None
+    from scipy.sparse import csr_matrix
+    from scipy.sparse.csgraph import connected_components
+
+    count, labels = connected_components(csr_matrix(_coupling(s, g, Lam)), directed=False)
+    if count < 2:
+        return None
+    index, which, subs, surfaces, seen = [], [], [], [], {}
+    for c in range(count):
+        J = np.flatnonzero(labels == c)
+        sub = _sub_structure(s, J)
+        lam = None if Lam is None else Lam[np.ix_(J, J)]
+        key = b"|".join(np.ascontiguousarray(a).tobytes() + str(np.shape(a)).encode() for a in (
+            sub.Kp, sub.Kv, sub.Q, sub.R, sub.D, sub.Ea, sub.Eb, () if lam is None else lam))
+        if key not in seen:
+            seen[key] = len(subs)
+            subs.append(sub)
+            surfaces.append(lam)
+        index.append(np.concatenate([J, s.n + J]))
+        which.append(seen[key])
+    return _Split(tuple(index), tuple(subs), tuple(which), tuple(surfaces))
+
+
+def _boundary_split(s: _Structure, g: float, split: _Split) -> tuple[np.ndarray | None, str]:
+    """Riccati boundary P of every block, assembled; (None, reason) if a block has none."""
+    parts = []
+    for sub in split.subs:
+        _, P, why = _riccati(sub, g)
+        if P is None:
+            return None, f"{why} (in a block of joints, {split.describe()})"
+        parts.append(P)
+    return split.assemble(s.n, parts), f"stabilizing_solution; {split.describe()}"
+
+
+def _margin_split(req: _Request, split: _Split, name: str):
+    """objective='margin' on decoupled blocks, same contract as :func:`_margin_attempt`.
+
+    Stage 1: t* = min over blocks of each block's largest margin (the LMIs share t). Stage 2: the
+    barrier is a sum over blocks, so the centre at θ t* is the block-diagonal matrix of block centres.
+    """
+    g, theta, ts, status = req.g, req.theta, [], "optimal"
+    for sub in split.subs:
+        try:
+            st, t, _ = _solve_margin(sub, g, name)
+        except SolverError as exc:
+            return "fail", str(exc)
+        if st not in _OK or t is None:
+            return "fail", f"{name}: status {st!r} ({split.describe()})"
+        status = st if st != "optimal" else status
+        ts.append(t)
+    t = min(ts)
+    if t <= 0:
+        return "infeasible", f"{name} finds the largest margin t* = {t:.3g} ≤ 0 in a block ({split.describe()})", True
+    parts, steps = [], 0
+    for sub in split.subs:
+        X0 = _riccati(sub, g, shift=0.5 * (1 + theta) * t)[0]
+        if X0 is None:
+            return "fail", f"{name}: no Riccati start point at ½(1 + θ) t* in a block ({split.describe()})"
+        try:
+            Xc, k = _analytic_centre(sub, g, theta * t, X0)
+        except SolverError as exc:
+            return "fail", f"{name} (t* = {t:.3g}, {split.describe()}): {exc}"
+        parts.append(np.linalg.inv(Xc))
+        steps = max(steps, k)
+    P = split.assemble(req.s.n, parts)
+    P = 0.5 * (P + P.T)
+    ok, residual, reason = _check(req.s, P, req.gamma, req.rtol)
+    if ok:
+        note = f"{status}; analytic centre in ≤ {steps} Newton steps per block; {split.describe()}"
+        return "ok", _result(req, P, residual, note, name, t)
+    return "fail", f"{name} (t* = {t:.3g}, {split.describe()}): {reason}"
+
+
+def _surface_split(req: _Request, split: _Split, name: str):
+    """objective='surface' on decoupled blocks: (status, t*, P or None, note) as :func:`_solve_surface`."""
+    lmis = [_SurfaceLMI(sub, req.g, lam) for sub, lam in zip(split.subs, split.surfaces)]
+    ts = []
+    for lmi in lmis:
+        status, t = lmi.max_margin(name)
+        if t is None:
+            return status, None, None, ""
+        ts.append(t)
+    t = min(ts)
+    if t <= 0:
+        return status, t, None, ""
+    parts = []
+    for lmi in lmis:
+        status2, P = lmi.centre(req.theta * t, name)
+        if P is None:
+            return status2, t, None, ""
+        parts.append(P)
+    P = split.assemble(req.s.n, parts)
+    return status, t, 0.5 * (P + P.T), f"{status}; analytic centre ({status2}); {split.describe()}"
 
 
 # --------------------------------------------------------------------------------------------------
@@ -730,13 +952,48 @@ def _margin_of(s: _Structure, P: np.ndarray, gamma: float) -> float:
     return float(-np.linalg.eigvalsh(0.5 * (XLX + XLX.T)).max())
 
 
+def _tolerance(s: _Structure, rtol: float) -> float:
+    """Accepted positive residual of (17): rtol times ‖Q̄‖₂, the size of its constant term Q + μ⁻²E_aᵀE_a."""
+    return rtol * float(np.linalg.norm(s.Qbar(), 2))
+
+
+def _certificate(s: _Structure, gamma: float, rtol: float) -> tuple[np.ndarray, float] | None:
+    """A P verified in numpy to satisfy (17) strictly, or None: the stabilising solutions of
+    𝓛(P) = −τI for τ = ‖Q̄‖₂·10⁻ʲ, j = 1 … 8 (P_τ exists for every τ below the best margin of (17)).
+    Used before any InfeasibleDesign, so that a numerical failure is never reported as infeasibility."""
+    scale = float(np.linalg.norm(s.Qbar(), 2))
+    for j in range(1, 9):
+        tau = scale * 10.0**-j
+        P = _riccati(s, gamma**-2, q_shift=tau)[1]
+        if P is not None and _check(s, P, gamma, rtol)[0] and _lhs_max(s, P, gamma) < 0:
+            return P, tau
+    return None
+
+
+def _lhs_max(s: _Structure, P: np.ndarray, gamma: float) -> float:
+    return float(np.linalg.eigvalsh(_lhs(s, P, gamma)).max())
+
+
+def _feasible_but(s: _Structure, gamma: float, rtol: float, what: str) -> SolverError | None:
+    """SolverError saying (17) is feasible (certificate found) although ``what`` failed; None if no certificate."""
+    cert = _certificate(s, gamma, rtol)
+    if cert is None:
+        return None
+    P, tau = cert
+    return SolverError(
+        f"(17) is feasible (P with 𝓛(P) = −{tau:.3g}·I, λ_min(P) = {np.linalg.eigvalsh(P).min():.3g}, verified in "
+        f"numpy), but {what}; this is numerical (e.g. Q̄ = Q + μ⁻²E_aᵀE_a nearly singular: "
+        f"cond {np.linalg.cond(s.Qbar()):.3g}), try objective='surface' or 'boundary'"
+    )
+
+
 def _check(s: _Structure, P: np.ndarray, gamma: float, rtol: float) -> tuple[bool, float, str]:
     """Numpy verification of a candidate P: (ok, residual, reason)."""
     if not np.all(np.isfinite(P)):
         return False, math.inf, "P is not finite"
     lam_P = float(np.linalg.eigvalsh(P).min())
     residual = float(np.linalg.eigvalsh(_lhs(s, P, gamma)).max())
-    tol = rtol * np.linalg.norm(s.Q, 2)
+    tol = _tolerance(s, rtol)
     if lam_P <= 0:
         return False, residual, f"P is not positive definite (λ_min(P) = {lam_P:.3g})"
     if residual > tol:
@@ -830,8 +1087,9 @@ def design_hinf(
     margin_fraction:
         θ in (0, 1) of ``"margin"``: P is the analytic centre of the set with margin ≥ θ·t*.
     rtol:
-        A positive residual λ_max(𝓛(P)) ≤ rtol·‖Q‖₂ (solver / rounding tolerance) is accepted and
-        noted in ``status``; anything larger is never returned.
+        A positive residual λ_max(𝓛(P)) ≤ rtol·‖Q̄‖₂, Q̄ = Q + μ⁻²E_aᵀE_a the constant term of (17)
+        (solver / rounding tolerance), is accepted and noted in ``status``; anything larger is never
+        returned.
 
     Returns
     -------
@@ -842,9 +1100,11 @@ def design_hinf(
     ------
     InfeasibleDesign
         (17) has no solution P ≻ 0; the message gives the smallest feasible γ and the largest
-        feasible uncertainty scale for the other parameters fixed.
+        feasible uncertainty scale for the other parameters fixed. Never raised when a P
+        satisfying (17) strictly is found in numpy (stabilising solutions of 𝓛(P) = −τI).
     SolverError
-        Every solver failed, or returned a P that fails the numpy verification although (17) is feasible.
+        Every solver failed, or returned a P that fails the numpy verification although (17) is
+        feasible (the message then says so and quotes the certificate).
     ParameterError, ShapeError
         Invalid input (non-Hurwitz A0, Q or R not SPD, non-positive γ, ξ, μ, ζ, wrong shapes).
 
@@ -857,6 +1117,68 @@ def design_hinf(
     """
     t0 = time.perf_counter()
     s = _structure(n=n, Kp=Kp, Kv=Kv, Q=Q, R=R, D=D, Ea=Ea, Eb=Eb, xi=xi, mu=mu, zeta=zeta)
+    req = _request(s, gamma, objective, solver, margin_fraction, rtol, surface, t0)
+    k = _normalisation(s, req.g)
+    if k == 0:
+        return _DESIGNERS[req.objective](req)
+    return _unscaled(req, k)
+
+
+def _normalisation(s: _Structure, g: float) -> int:
+    """k of the factor α = 4ᵏ that balances ‖Q̄‖₂ against ‖C‖₂; 0 when they are within _BALANCED.
+
+    (17) is homogeneous: with Q, R, E_a, E_b divided by α, D multiplied and γ divided by √α,
+    Q̄ → Q̄/α, C → αC and 𝓛(αP') = α 𝓛'(P'), so P = αP' (and the margin t = t'/α) exactly. A power of 4
+    keeps √α a power of 2, so the scaled data carry no rounding.
+    """
+    q, c = float(np.linalg.norm(s.Qbar(), 2)), float(np.linalg.norm(s.C(g), 2))
+    if q == 0 or c == 0 or 1 / _BALANCED <= q / c <= _BALANCED:
+        return 0
+    return int(round(math.log2(q / c) / 4))
+
+
+def _unscaled(req: _Request, k: int) -> HinfDesign:
+    """Design on the normalised data (α = 4ᵏ, see :func:`_normalisation`), verified in the original units."""
+    s, a, r = req.s, 4.0**k, 2.0**k
+    scaled = _Structure(
+        n=s.n, Kp=s.Kp, Kv=s.Kv, Q=s.Q / a, R=s.R / a, D=s.D * r, Ea=s.Ea / r, Eb=s.Eb / r,
+        xi=s.xi, mu=s.mu, zeta=s.zeta, A0=s.A0, B0=s.B0,
+    )  # fmt: skip
+    note = f"solved normalised by α = 4^{k}: Q, R ÷ α, E_a, E_b, γ ÷ √α, D × √α, P = α P'"
+    try:
+        d = _DESIGNERS[req.objective](_Request(scaled, req.gamma / r, req.objective, req.solver, req.theta,
+                                               req.rtol, req.surface, req.t0))
+    except (InfeasibleDesign, SolverError) as exc:
+        raise type(exc)(f"{exc} [{note}]") from exc
+    P = d.P * a
+    ok, residual, reason = _check(s, P, req.gamma, req.rtol)
+    if not ok:
+        raise SolverError(f"the design of the normalised problem [{note}] fails (17) in the original units: {reason}")
+    status = d.status.split("; residual ")[0]
+    return _result(req, P, residual, f"{status}; {note}", d.solver, d.max_margin / a)
+
+
+@dataclass(frozen=True, eq=False)
+class _Request:
+    """Validated arguments of one :func:`design_hinf` call."""
+
+    s: _Structure
+    gamma: float
+    objective: str
+    solver: str | None
+    theta: float
+    rtol: float
+    surface: object
+    t0: float
+
+    @property
+    def g(self) -> float:
+        """γ⁻², the coefficient of B0 B0ᵀ in C."""
+        return self.gamma**-2
+
+
+def _request(s, gamma, objective, solver, margin_fraction, rtol, surface, t0) -> _Request:
+    """Validate the options of :func:`design_hinf` (ParameterError naming the bad value)."""
     gamma = positive(gamma, "gamma")
     rtol = positive(rtol, "rtol", allow_zero=True)
     theta = positive(margin_fraction, "margin_fraction")
@@ -868,101 +1190,135 @@ def design_hinf(
         raise ParameterError(
             f"solver={solver!r} applies to objective='margin' only; 'boundary' uses the Hamiltonian"
         )
-    g = gamma**-2
+    return _Request(s, gamma, objective, solver, theta, rtol, surface, t0)
 
-    def result(P, residual, status, solver_name, t_max):
-        note = "" if residual <= 0 else f"; residual {residual:+.3g} accepted (≤ rtol·‖Q‖₂)"
-        return HinfDesign(
-            P=P,
-            rho=attenuation_level(gamma, s.xi, s.Eb),
-            gamma=gamma,
-            xi=s.xi,
-            mu=s.mu,
-            zeta=s.zeta,
-            Kp=s.Kp,
-            Kv=s.Kv,
-            Q=s.Q,
-            R=s.R,
-            D=s.D,
-            Ea=s.Ea,
-            Eb=s.Eb,
-            residual=residual,
-            status=status + note,
-            solver=solver_name,
-            solve_time=time.perf_counter() - t0,
-            objective=objective,
-            margin=_margin_of(s, P, gamma),
-            max_margin=t_max,
-        )
 
-    if objective == "surface":
-        Lam = default_surface(s.Kp, s.Kv) if surface is None else as_matrix(surface, s.n, "surface")
-        failures = []
-        for name in _solver_list(solver):
-            try:
-                status, t, P, note = _solve_surface(s, g, Lam, theta, name)
-            except SolverError as exc:
-                failures.append(str(exc))
-                continue
-            if t is not None and t <= 0:
-                raise InfeasibleDesign(_infeasible_message(
-                    s, gamma, f"with the sliding surface fixed to ė = −Λe, Λ = {np.diag(Lam).round(4).tolist()}, "
-                    f"the largest margin is t* = {t:.3g} ≤ 0 (objective='margin' leaves the surface free)"))
-            if P is None:
-                failures.append(f"{name}: status {status!r}")
-                continue
-            ok, residual, reason = _check(s, P, gamma, rtol)
-            if ok:
-                return result(P, residual, note, name, t)
-            failures.append(f"{name} (t* = {t:.3g}): {reason}")
-        raise SolverError("no solver produced a verified P for (17) with objective='surface': " + "; ".join(failures))
+def _result(req: _Request, P, residual, status, solver_name, t_max) -> HinfDesign:
+    """The verified design as an :class:`HinfDesign` (margin recomputed in numpy)."""
+    s, gamma = req.s, req.gamma
+    note = "" if residual <= 0 else f"; residual {residual:+.3g} accepted (≤ rtol·‖Q̄‖₂)"
+    return HinfDesign(
+        P=P,
+        rho=attenuation_level(gamma, s.xi, s.Eb),
+        gamma=gamma,
+        xi=s.xi,
+        mu=s.mu,
+        zeta=s.zeta,
+        Kp=s.Kp,
+        Kv=s.Kv,
+        Q=s.Q,
+        R=s.R,
+        D=s.D,
+        Ea=s.Ea,
+        Eb=s.Eb,
+        residual=residual,
+        status=status + note,
+        solver=solver_name,
+        solve_time=time.perf_counter() - req.t0,
+        objective=req.objective,
+        margin=_margin_of(s, P, gamma),
+        max_margin=t_max,
+    )
 
-    if objective == "boundary":
-        _, P, why = _riccati(s, g)
-        if P is None:
-            raise InfeasibleDesign(_infeasible_message(s, gamma, why))
-        ok, residual, reason = _check(s, P, gamma, rtol)
-        if not ok:
-            raise SolverError(f"the Riccati solution of (17) failed the numpy verification: {reason}")
-        return result(P, residual, why, "hamiltonian", math.nan)
 
-    failures: list[str] = []
-    infeasible_claims: list[str] = []
-    for name in _solver_list(solver):
+def _design_surface(req: _Request) -> HinfDesign:
+    """objective='surface': P-coordinate LMI with P_ve = P_vv Λ, analytic centre (module docstring)."""
+    s, gamma = req.s, req.gamma
+    Lam = default_surface(s.Kp, s.Kv) if req.surface is None else as_matrix(req.surface, s.n, "surface")
+    split = _split(s, req.g, Lam)
+    failures = []
+    for name in _solver_list(req.solver):
         try:
-            status, t, X = _solve_margin(s, g, name)
+            if split is None:
+                status, t, P, note = _solve_surface(s, req.g, Lam, req.theta, name)
+            else:
+                status, t, P, note = _surface_split(req, split, name)
         except SolverError as exc:
             failures.append(str(exc))
             continue
-        if status not in _OK or t is None or X is None:
+        if t is not None and t <= 0:
+            raise InfeasibleDesign(_infeasible_message(
+                s, gamma, f"with the sliding surface fixed to ė = −Λe, Λ = {np.diag(Lam).round(4).tolist()}, "
+                f"the largest margin is t* = {t:.3g} ≤ 0 (objective='margin' leaves the surface free)"))
+        if P is None:
             failures.append(f"{name}: status {status!r}")
             continue
-        if t <= 0:
-            infeasible_claims.append(f"{name} finds the largest margin t* = {t:.3g} ≤ 0 (status {status})")
-            if status == "optimal":
-                break
-            continue
-        # Stage 2: analytic centre of {f(X) ⪯ −θ t* I}, started from the Riccati point X₊ at ½(1 + θ) t*.
-        X0 = _riccati(s, g, shift=0.5 * (1 + theta) * t)[0]
-        if X0 is None:
-            if not _riccati_feasible(s, g):
-                infeasible_claims.append(f"{name}: margin t* = {t:.3g} > 0, but the Hamiltonian test says no")
-                break
-            X0 = X  # the solver's point: strictly feasible for θ t* unless t* is badly off
-        try:
-            Xc, steps = _analytic_centre(s, g, theta * t, X0)
-        except SolverError as exc:
-            failures.append(f"{name} (status {status}, t* = {t:.3g}): {exc}")
-            continue
-        P = np.linalg.inv(Xc)
-        P = 0.5 * (P + P.T)
-        ok, residual, reason = _check(s, P, gamma, rtol)
+        ok, residual, reason = _check(s, P, gamma, req.rtol)
         if ok:
-            return result(P, residual, f"{status}; analytic centre in {steps} Newton steps", name, t)
-        failures.append(f"{name} (status {status}, t* = {t:.3g}): {reason}")
+            return _result(req, P, residual, note, name, t)
+        failures.append(f"{name} (t* = {t:.3g}): {reason}")
+    raise SolverError("no solver produced a verified P for (17) with objective='surface': " + "; ".join(failures))
+
+
+def _design_boundary(req: _Request) -> HinfDesign:
+    """objective='boundary': the stabilising solution of 𝓛(P) = 0 (Hamiltonian, no solver)."""
+    s, gamma = req.s, req.gamma
+    split = _split(s, req.g)
+    if split is None:
+        _, P, why = _riccati(s, req.g)
+    else:
+        P, why = _boundary_split(s, req.g, split)
+    if P is None:
+        raise _feasible_but(s, gamma, req.rtol, f"its boundary solution failed: {why}") or InfeasibleDesign(
+            _infeasible_message(s, gamma, why))
+    ok, residual, reason = _check(s, P, gamma, req.rtol)
+    if not ok:
+        raise SolverError(f"the Riccati solution of (17) failed the numpy verification: {reason}")
+    return _result(req, P, residual, why, "hamiltonian", math.nan)
+
+
+def _margin_attempt(req: _Request, name: str):
+    """One solver's try at objective='margin': ("ok", HinfDesign), ("infeasible", why, final) or ("fail", why)."""
+    s, g, theta = req.s, req.g, req.theta
+    try:
+        status, t, X = _solve_margin(s, g, name)
+    except SolverError as exc:
+        return "fail", str(exc)
+    if status not in _OK or t is None or X is None:
+        return "fail", f"{name}: status {status!r}"
+    if t <= 0:
+        return "infeasible", f"{name} finds the largest margin t* = {t:.3g} ≤ 0 (status {status})", status == "optimal"
+    # Stage 2: analytic centre of {f(X) ⪯ −θ t* I}, started from the Riccati point X₊ at ½(1 + θ) t*.
+    X0 = _riccati(s, g, shift=0.5 * (1 + theta) * t)[0]
+    if X0 is None:
+        if not _riccati_feasible(s, g):
+            return "infeasible", f"{name}: margin t* = {t:.3g} > 0, but the Hamiltonian test says no", True
+        X0 = X  # the solver's point: strictly feasible for θ t* unless t* is badly off
+    try:
+        Xc, steps = _analytic_centre(s, g, theta * t, X0)
+    except SolverError as exc:
+        return "fail", f"{name} (status {status}, t* = {t:.3g}): {exc}"
+    P = np.linalg.inv(Xc)
+    P = 0.5 * (P + P.T)
+    ok, residual, reason = _check(s, P, req.gamma, req.rtol)
+    if ok:
+        return "ok", _result(req, P, residual, f"{status}; analytic centre in {steps} Newton steps", name, t)
+    return "fail", f"{name} (status {status}, t* = {t:.3g}): {reason}"
+
+
+def _design_margin(req: _Request) -> HinfDesign:
+    """objective='margin': max-margin LMI in X = P⁻¹ (cvxpy), then the analytic centre (numpy Newton)."""
+    failures: list[str] = []
+    infeasible_claims: list[str] = []
+    split = _split(req.s, req.g)
+    for name in _solver_list(req.solver):
+        kind, *rest = _margin_attempt(req, name) if split is None else _margin_split(req, split, name)
+        if kind == "ok":
+            return rest[0]
+        if kind == "fail":
+            failures.append(rest[0])
+            continue
+        infeasible_claims.append(rest[0])
+        if rest[1]:
+            break
     if infeasible_claims:
-        raise InfeasibleDesign(_infeasible_message(s, gamma, "; ".join(infeasible_claims)))
+        claims = "; ".join(infeasible_claims)
+        raise _feasible_but(req.s, req.gamma, req.rtol, f"the margin design failed: {claims}") or InfeasibleDesign(
+            _infeasible_message(req.s, req.gamma, claims))
     raise SolverError("no solver produced a verified P for (17): " + "; ".join(failures))
+
+
+_DESIGNERS = {"margin": _design_margin, "boundary": _design_boundary, "surface": _design_surface}
 
 
 # --------------------------------------------------------------------------------------------------

@@ -108,6 +108,14 @@ class SourceError(HybridCtlError, RuntimeError):
         self.result = result
 
 
+class CampaignError(HybridCtlError, RuntimeError):
+    """A campaign cannot start or continue (existing output, another writer, unreachable cluster, full disk)."""
+
+
+class ReproduceError(HybridCtlError, ValueError):
+    """Bad arguments to reproduce (unknown case, horizon, output folder)."""
+
+
 class OptionalDependencyError(HybridCtlError, ImportError):
     """An optional extra (e.g. ``viz``) is needed but not installed."""
 
@@ -117,7 +125,13 @@ class ResultFileError(HybridCtlError, ValueError):
 
 
 class OutputFileError(HybridCtlError, OSError):
-    """A file hybridctl writes (e.g. a perturbed URDF) could not be written; the message names the path."""
+    """A file hybridctl writes (e.g. a perturbed URDF) could not be written; the message names the path.
+
+    ``filename`` is the path, ``errno`` the system's error number (None when unknown).
+    """
+
+    def __str__(self) -> str:  # the one-line message, not OSError's "[Errno n] strerror: filename"
+        return str(self.args[0]) if len(self.args) == 1 else super().__str__()
 
 
 class PortInUseError(HybridCtlError, OSError):
@@ -149,6 +163,8 @@ __all__ = [
     "SolverError",
     "DivergenceError",
     "SourceError",
+    "CampaignError",
+    "ReproduceError",
     "OptionalDependencyError",
     "ResultFileError",
     "OutputFileError",

@@ -10,11 +10,11 @@ import time
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hybridctl import design as hd
-from hybridctl.errors import HybridCtlError, InfeasibleDesign, ParameterError, ShapeError
+from hybridctl.errors import HybridCtlError, InfeasibleDesign, ParameterError, ShapeError, SolverError
 
 # The paper's Sect. 4.1, Step 1–2 (the second "E_a" is E_b).
 PAPER = dict(n=2, Kp=100, Kv=50, Q=20, R=10, D=[0, 0, 5, 5], Ea=[0, 0, 10, 10], Eb=[1, 1], xi=1, mu=1, zeta=1)
@@ -300,15 +300,28 @@ def test_infeasible_never_returns_P(gamma_factor):
     mu=st.floats(0.3, 3.0),
     objective=st.sampled_from(hd.OBJECTIVES),
 )
+@example(scale=1.0, gamma=3.0, mu=1.0, objective="surface")  # 'surface' refuses: C has eigenvalue −0.089
 def test_design_returns_verified_P_or_raises(scale, gamma, mu, objective):
-    """For random uncertainty size, γ and μ: a returned P satisfies (17) by hand; otherwise it raises."""
+    """For random uncertainty size, γ and μ: a returned P satisfies (17) by hand; otherwise it raises.
+
+    It raises InfeasibleDesign only where no γ that small is feasible, and 'surface' raises ParameterError
+    only where its own premise C ⪰ 0 fails (C recomputed here by hand).
+    """
     params = dict(SMALL, D=scale * np.asarray(SMALL["D"], dtype=float), mu=mu)
+    arr = paper_arrays(params)
     try:
         d = hd.design_hinf(**params, gamma=gamma, objective=objective)
     except InfeasibleDesign:
         assert hd.min_feasible_gamma(**params, method="riccati") >= gamma * (1 - 1e-6)
         return
-    arr = paper_arrays(params)
+    except ParameterError:
+        assert objective == "surface"
+        Rinv = np.linalg.inv(arr["R"])
+        n = arr["R"].shape[0]
+        inner = gamma**-2 * np.eye(n) - 2 * Rinv + Rinv @ arr["Eb"].T @ arr["Eb"] @ Rinv  # ζ = 1
+        C = arr["B0"] @ inner @ arr["B0"].T + (1 + mu**2 + 1) * arr["D"] @ arr["D"].T  # ξ = ζ = 1
+        assert np.linalg.eigvalsh(C).min() < 0
+        return
     hand = hand_lhs(d.P, **arr, gamma=gamma, xi=1, mu=mu, zeta=1)
     assert np.linalg.eigvalsh(hand).max() <= 1e-7 * 20
     assert np.linalg.eigvalsh(d.P).min() > 0
@@ -526,3 +539,158 @@ def test_surface_objective_infeasible_is_an_error():
     with pytest.raises(hc.InfeasibleDesign):
         design_hinf(n=2, Kp=100, Kv=50, Q=20, R=10, D=[0, 0, 5, 5], Ea=[0, 0, 10, 10], Eb=[1, 1], gamma=0.4,
                     objective="surface")
+
+
+# -- decoupled joints (diagonal gains): blocks solved apart, nothing lost ---------------------------
+
+
+def designed_structure(n, kp=None, kv=None):
+    """The inputs HybridController's designed configuration passes to design_hinf (designed_defaults)."""
+    Kp = np.diag(np.linspace(60.0, 140.0, n) if kp is None else kp)
+    Kv = np.diag(np.linspace(30.0, 70.0, n) if kv is None else kv)
+    return dict(n=n, Kp=Kp, Kv=Kv, Q=20.0, R=10.0, D=np.vstack([np.zeros((n, n)), np.eye(n)]),
+                Ea=0.1 * np.hstack([Kp, Kv]), Eb=0.1 * np.eye(n), gamma=0.4)
+
+
+@pytest.mark.parametrize("objective", hd.OBJECTIVES)
+def test_decoupled_blocks_lose_nothing(objective, monkeypatch):
+    """n = 8 with per-joint gains: the block-by-block design equals the full 2n×2n one (to solver tolerance).
+
+    The full problem is solved with the decoupling switched off: its P is block diagonal by itself
+    (cross-joint entries at solver-tolerance level), and its largest margin t* equals the smallest
+    block margin, i.e. restricting P to the block-diagonal form loses nothing.
+    """
+    n = 8
+    kw = designed_structure(n)
+    split = hd.design_hinf(**kw, objective=objective)
+    assert "8 decoupled blocks, 8 distinct" in split.status
+    monkeypatch.setattr(hd, "_DENSE_MAX_N", 100)
+    full = hd.design_hinf(**kw, objective=objective)
+    assert "decoupled" not in full.status
+    scale = np.abs(full.P).max()
+    joint = np.r_[np.arange(n), np.arange(n)]  # joint of each state coordinate
+    cross = joint[:, None] != joint[None, :]
+    # "surface" centres come from cvxpy's log-det (objective to ~1e-8, so P to ~1e-4); "margin" from Newton
+    tol = {"boundary": 1e-9, "margin": 1e-5, "surface": 1e-3}[objective]
+    assert np.abs(full.P[cross]).max() <= 1e-5 * scale
+    assert np.all(split.P[cross] == 0)
+    np.testing.assert_allclose(split.P, full.P, rtol=0, atol=tol * scale)
+    if objective != "boundary":
+        assert split.max_margin == pytest.approx(full.max_margin, rel=1e-5)
+
+    def lhs(P):
+        A0, B0 = a0b0(kw["Kp"], kw["Kv"])
+        return hand_lhs(P, A0, B0, 20 * np.eye(2 * n), 10 * np.eye(n), kw["D"], kw["Ea"], kw["Eb"], 0.4, 1, 1, 1)
+
+    assert np.linalg.eigvalsh(lhs(split.P)).max() <= 1e-7 * 20 and np.linalg.eigvalsh(split.P).min() > 0
+    if objective == "surface":  # the block centre is at least as central: barrier −log det(−𝓛 − τI) − log det P
+        tau = 0.5 * full.max_margin
+
+        def barrier(P):
+            return -np.linalg.slogdet(-lhs(P) - tau * np.eye(2 * n))[1] - np.linalg.slogdet(P)[1]
+
+        assert barrier(split.P) <= barrier(full.P) + 1e-6
+
+
+def test_split_finds_the_coupled_groups():
+    """Joints coupled through Q (here 0–3 and 5–6) form one block; identical blocks share one solve."""
+    n = 9
+    kw = designed_structure(n, kp=np.full(n, 100.0), kv=np.full(n, 50.0))
+    Q = 20.0 * np.eye(2 * n)
+    Q[0, 3] = Q[3, 0] = Q[n + 5, 6] = Q[6, n + 5] = 1.0
+    s = hd._structure(**{k: v for k, v in dict(kw, Q=Q).items() if k != "gamma"}, xi=1.0, mu=1.0, zeta=1.0)
+    split = hd._split(s, 0.4**-2)
+    groups = sorted(sorted(int(i) for i in idx if i < n) for idx in split.index)
+    assert groups == [[0, 3], [1], [2], [4], [5, 6], [7], [8]]
+    assert len(split.subs) == 3  # the single joints are identical; {0, 3} and {5, 6} differ in where Q couples
+    assert {sub.D.shape for sub in split.subs} == {(2, 1), (4, 2)}  # channels of other joints dropped
+    d = hd.design_hinf(**dict(kw, Q=Q), objective="margin")
+    assert "7 decoupled blocks, 3 distinct" in d.status and d.residual < 0
+    coupled = hd.design_hinf(**dict(generic(8), gamma=0.4), objective="boundary")  # dense Q: one block
+    assert "decoupled" not in coupled.status
+
+
+# -- scale: feasibility does not depend on the units of Q, R ------------------------------------------
+
+
+def _hand_residual(P, kw):
+    """λ_max of (17) typed by hand for a parameter dict of the form of SMALL / designed_structure(2)."""
+    n = kw["n"]
+    Kp, Kv = (np.asarray(kw[k], dtype=float) for k in ("Kp", "Kv"))
+    A0, B0 = a0b0(Kp if Kp.ndim == 2 else Kp * np.eye(n), Kv if Kv.ndim == 2 else Kv * np.eye(n))
+    D, Ea, Eb = (np.asarray(kw[k], dtype=float) for k in ("D", "Ea", "Eb"))
+    D, Ea, Eb = D.reshape(2 * n, -1), Ea.reshape(-1, 2 * n), Eb.reshape(-1, n)
+    L = hand_lhs(P, A0, B0, kw["Q"] * np.eye(2 * n), kw["R"] * np.eye(n), D, Ea, Eb, kw["gamma"], 1, 1, 1)
+    return np.linalg.eigvalsh(0.5 * (L + L.T)).max(), np.linalg.norm(kw["Q"] * np.eye(2 * n) + Ea.T @ Ea, 2)
+
+
+SCALE_CASES = {"small": dict(SMALL, Q=20.0, R=10.0, gamma=0.4), "designed": designed_structure(2, [100, 100], [50, 50])}
+
+
+@pytest.mark.parametrize("c", [1e-12, 1e-9, 1e-6, 1e-3, 1e3, 1e6])
+@pytest.mark.parametrize("case", sorted(SCALE_CASES))
+def test_design_is_scale_invariant(case, c):
+    """(17) in other units — Q, R → cQ, cR; E_a, E_b, γ → √c·; D → D/√c — has the certificate c·P₂₀
+    (𝓛 → c𝓛). A design is found and verified by hand for every objective; 'margin' returns c·P₂₀."""
+    base = SCALE_CASES[case]
+    P20 = hd.design_hinf(**base).P
+    r = np.sqrt(c)
+    kw = dict(base, Q=c * base["Q"], R=c * base["R"], D=np.asarray(base["D"], float) / r,
+              Ea=np.asarray(base["Ea"], float) * r, Eb=np.asarray(base["Eb"], float) * r, gamma=base["gamma"] * r)
+    cert, qbar = _hand_residual(c * P20, kw)
+    assert cert < 0  # the independent certificate: (17) is feasible in these units
+    for objective in hd.OBJECTIVES:
+        d = hd.design_hinf(**kw, objective=objective)
+        res, _ = _hand_residual(d.P, kw)
+        assert res <= 1e-7 * qbar and res == pytest.approx(d.residual, abs=1e-9 * qbar)
+        assert np.linalg.eigvalsh(d.P).min() > 0
+        if objective == "margin":
+            np.testing.assert_allclose(d.P / c, P20, rtol=0, atol=1e-5 * np.abs(P20).max())
+
+
+@pytest.mark.parametrize("q", [1e-12, 1e-9, 1e-6, 1e-3, 1.0])
+@pytest.mark.parametrize("case", sorted(SCALE_CASES))
+def test_small_Q_is_never_infeasible(case, q):
+    """P₂₀ (designed at Q = 20) satisfies (17) for every smaller Q, so no objective may raise InfeasibleDesign.
+
+    'boundary' and 'surface' return a verified P; 'margin' (the X = P⁻¹ centre, which moves off to
+    X → ∞ as Q̄ = Q + E_aᵀE_a becomes singular) returns one or raises SolverError saying (17) is feasible.
+    """
+    base = SCALE_CASES[case]
+    P20 = hd.design_hinf(**base).P
+    kw = dict(base, Q=q)
+    cert, qbar = _hand_residual(P20, kw)
+    assert cert < 0
+    for objective in hd.OBJECTIVES:
+        try:
+            d = hd.design_hinf(**kw, objective=objective)
+        except SolverError as exc:
+            assert objective == "margin" and case == "small", (objective, case, str(exc))
+            continue
+        res, _ = _hand_residual(d.P, kw)
+        assert res <= 1e-7 * qbar and np.linalg.eigvalsh(d.P).min() > 0
+
+
+def test_feasible_but_failed_says_so():
+    """Q = 1e-12 with E_a = [0, 0, 2, 2]: 'margin' cannot centre in X, and its error quotes a verified P."""
+    with pytest.raises(SolverError, match=r"\(17\) is feasible \(P with 𝓛\(P\) = −"):
+        hd.design_hinf(**dict(SMALL, Q=1e-12), gamma=PAPER_GAMMA)
+
+
+@pytest.mark.parametrize("R", [0.01, 0.1, 1.0, 100.0, 1e4, 1e6])
+def test_R_over_decades(R):
+    """The designed structure, R from 0.01 to 1e6: P₁₀ (designed at R = 10) certifies (17), and 'margin'
+    and 'boundary' find a verified P ('surface' too wherever its C ⪰ 0 requirement holds)."""
+    base = SCALE_CASES["designed"]
+    P10 = hd.design_hinf(**base).P
+    kw = dict(base, R=R)
+    cert, qbar = _hand_residual(P10, kw)
+    assert cert < 0
+    for objective in hd.OBJECTIVES:
+        try:
+            d = hd.design_hinf(**kw, objective=objective)
+        except ParameterError as exc:
+            assert objective == "surface" and "C = B0" in str(exc) and 0.4**-2 - 2 / R < 0
+            continue
+        res, _ = _hand_residual(d.P, kw)
+        assert res <= 1e-7 * qbar and np.linalg.eigvalsh(d.P).min() > 0

@@ -20,6 +20,7 @@ that other processes on the shared cores do not enter the ratios; (c) is wall ti
 from __future__ import annotations
 
 import argparse
+import copy
 import os
 import statistics
 import subprocess
@@ -143,17 +144,16 @@ def ratio_d(n: int = 16, T: float = 1.0) -> tuple[float, float, float]:
     exp = hc.presets["panda"].experiment(T=T)
     plants = [hc.perturb(exp.nominal, mass_scale=1.0 + 0.02 * i, load_geometry=False) for i in range(n)]
 
-    def factory():
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            return exp.controller("hybrid")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        proto = exp.controller("hybrid")  # built once; the batch copies it per sample
 
     kw = dict(q0=exp.q0, v0=exp.v0, dt=exp.dt, disturbance=exp.disturbance)
-    simulate_batch(plants[:2], factory, exp.reference, T=0.05, **kw)
+    simulate_batch(plants[:2], proto, exp.reference, T=0.05, **kw)
     t0 = clock()
-    simulate_batch(plants, factory, exp.reference, T=T, **kw)
+    simulate_batch(plants, proto, exp.reference, T=T, **kw)
     t_batch = clock() - t0
-    ctrls = [factory() for _ in plants]
+    ctrls = [copy.deepcopy(proto) for _ in plants]
     t0 = clock()
     for p, c in zip(plants, ctrls):
         hc.simulate(p, c, exp.reference, T=T, progress=False, **kw)

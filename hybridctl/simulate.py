@@ -184,24 +184,27 @@ def _at(message: str, t: float, k: int) -> str:
     return f"{message} at t={t:.6g} s (period {k})"
 
 
-def _loop(plant, controller, reference, measure, dist, log: _Log, ref0, callback, callback_every, bar):
-    """Run the N periods; ``(k_done, failure)``, failure = (kind, period, detail) or None."""
-    N, dt = log.N, log.dt
-    nq, nv = log.q.shape[1], log.v.shape[1]
-    has_parts = callable(getattr(controller, "parts", None))
-    rows_of = getattr(controller, "parts_rows", None)  # optional: the parts as one array (one copy to log)
-    ts = log.t.tolist()  # Python floats: cheaper to index and to pass than numpy scalars (the same values)
-    qd, vd, ad = ref0
-    for k in range(N + 1):
-        t = ts[k]
-        if k > 0:
-            qd, vd, ad = _reference(reference, t, nq, nv)
+class _Lane:
+    """One closed loop's period, shared by :func:`simulate` and :func:`hybridctl.batch.simulate_batch` (so a
+    sample of a batch runs exactly the code of its single run)."""
+
+    def __init__(self, plant, controller, reference, measure, dist, log: _Log):
+        self.plant, self.controller, self.reference, self.measure, self.dist, self.log = \
+            plant, controller, reference, measure, dist, log
+        self.nv = log.v.shape[1]
+        self.has_parts = callable(getattr(controller, "parts", None))
+        self.rows_of = getattr(controller, "parts_rows", None)  # optional: the parts as one array (one copy)
+
+    def period(self, k: int, t: float, qd, vd, ad):
+        """Log the state and reference at t_k, then (k < N) control and step; ``(k_done, failure)`` when
+        the run ends here, else None."""
+        plant, log, nv = self.plant, self.log, self.nv
         q, v = plant.q, plant.v
         log.q[k], log.v[k], log.q_d[k], log.v_d[k], log.a_d[k] = q, v, qd, vd, ad
-        if k == N:
-            return N, None
-        qm, vm = (q, v) if measure is None else measure(k, t, q, v)
-        tau_c = np.asarray(controller.update(t, qm, vm, qd, vd, ad), dtype=float)
+        if k == log.N:
+            return log.N, None
+        qm, vm = (q, v) if self.measure is None else self.measure(k, t, q, v)
+        tau_c = np.asarray(self.controller.update(t, qm, vm, qd, vd, ad), dtype=float)
         if tau_c.shape != (nv,):
             if k == 0:  # nothing ran yet: a plain shape error
                 raise ShapeError(f"controller returned torque of shape {tau_c.shape}, expected ({nv},)")
@@ -209,22 +212,39 @@ def _loop(plant, controller, reference, measure, dist, log: _Log, ref0, callback
                                             t, k))
         log.tau_cmd[k] = tau_c
         tau = log.tau[k] = plant.limit(tau_c)
-        if has_parts:
-            block = rows_of() if rows_of is not None else None
+        if self.has_parts:
+            block = self.rows_of() if self.rows_of is not None else None
             if block is None:
-                log.record_parts(k, controller.parts())
+                log.record_parts(k, self.controller.parts())
             else:
                 log.record_block(k, *block)
         try:
-            log.tau_d[k] = plant.step(tau, t, dt, dist)
+            log.tau_d[k] = plant.step(tau, t, log.dt, self.dist)
         except SourceError as exc:  # a bad disturbance value: keep the run so far
             return k, (exc.source, k, f"{exc} (period {k})")
         if plant.diverged():
             log.q[k + 1], log.v[k + 1] = plant.q, plant.v
-            log.q_d[k + 1], log.v_d[k + 1], log.a_d[k + 1] = reference(log.t[k + 1])
+            log.q_d[k + 1], log.v_d[k + 1], log.a_d[k + 1] = self.reference(log.t[k + 1])
             blamed = _blame(log, k, plant)
             return k + 1, ("divergence", k, None) if blamed is None else \
                 (blamed[0], k, _at(f"the {blamed[0]} {blamed[1]}", t, k))
+        return None
+
+
+def _loop(plant, controller, reference, measure, dist, log: _Log, ref0, callback, callback_every, bar):
+    """Run the N periods; ``(k_done, failure)``, failure = (kind, period, detail) or None."""
+    N = log.N
+    nq, nv = log.q.shape[1], log.v.shape[1]
+    period = _Lane(plant, controller, reference, measure, dist, log).period
+    ts = log.t.tolist()  # Python floats: cheaper to index and to pass than numpy scalars (the same values)
+    qd, vd, ad = ref0
+    for k in range(N + 1):
+        t = ts[k]
+        if k > 0:
+            qd, vd, ad = _reference(reference, t, nq, nv)
+        end = period(k, t, qd, vd, ad)
+        if end is not None:
+            return end
         if callback is not None and k % callback_every == 0:
             callback(t, plant.q, plant.v, qd)
         if bar is not None and k % 200 == 0:

@@ -295,3 +295,23 @@ def test_lean_clamp_and_divergence(two_link):
         plant.step(np.array([np.nan, 0.0]), 0.0, 1e-3)
         assert plant.diverged()
     assert lean.divergence() == ref.divergence()
+
+
+def test_copied_and_pickled_controllers_run_alike(two_link):
+    """deepcopy and pickle keep the kernel's views on the copy's own state (batches copy one controller)."""
+    import copy
+    import pickle
+
+    ctrl = _ctrl(two_link)
+    rng = np.random.default_rng(8)
+    xs = [_random_inputs(two_link, rng) for _ in range(4)]
+    ctrl.update(0.0, *xs[0])
+    clones = [copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))]
+    for c in clones:
+        assert c.law.W is c._W_view and np.shares_memory(c._W_view, c._ST) and not np.shares_memory(c._ST, ctrl._ST)
+    for k, x in enumerate(xs[1:], start=1):
+        tau = ctrl.update(1e-3 * k, *x)
+        for c in clones:
+            np.testing.assert_array_equal(c.update(1e-3 * k, *x), tau)
+    for c in clones:
+        np.testing.assert_array_equal(c.W, ctrl.W)

@@ -523,6 +523,24 @@ class HybridController(ControllerBase):
         self._out = None
         self._select(_kernels.BACKEND)
 
+    def __getstate__(self) -> dict:
+        """For copy and pickle: the views into the kernel's state array are rebuilt, not copied."""
+        state = self.__dict__.copy()
+        for key in ("_W_view", "_e_slot", "_step"):
+            state.pop(key, None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        self._W_view = self._e_slot = None
+        if self._C is not None:
+            self._W_view = _kernels.weights(self._C, self._ST)
+            if not self._C[_kernels.H_VSPACE]:
+                self._e_slot = _kernels.error_slot(self._C, self._ST)
+            if self.law.in_place:  # the copied W is a copy of the state array's: point at the new one
+                self.law.W = self._W_view
+        self._select(self.kernel)
+
     def _select(self, kind: str) -> None:
         self.kernel = kind
         self._step = {"numba": _kernels.hybrid_step, "numpy": _kernels.hybrid_step_numpy}.get(kind)

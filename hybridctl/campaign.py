@@ -54,7 +54,6 @@ FORMAT = "hybridctl-campaign-1"
 
 def run_one(task: dict) -> dict:
     """Run one (sample, controller) case; returns its JSON record (never raises for a bad run)."""
-    import warnings
 
     from . import scenarios as sc
     from .presets import presets
@@ -79,9 +78,7 @@ def run_one(task: dict) -> dict:
 
         actual = perturb(nominal, load_geometry=False, **kw)
         exp = _experiment(p, scen, actual, s, task)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            ctrl = exp.controller(task["controller"], seed=task.get("net_seed", 0))
+        ctrl = _controller(exp, task)
         r = exp.run(ctrl, on_divergence="return", progress=False, max_velocity=task.get("max_velocity", 1e3),
                     meta={"sample": s["index"]})
         dt = task["dt"]
@@ -107,6 +104,47 @@ def run_one(task: dict) -> dict:
                     "diverged": False})
     rec["wall_time"] = time.perf_counter() - t0
     return rec
+
+
+#: Controllers built in this process, by what they depend on (see :func:`_controller`); a few at most.
+_PROTOTYPES: dict = {}
+_PROTOTYPES_MAX = 8
+
+
+def _controller(exp, task: dict):
+    """A fresh copy of this task's controller, built once per process and campaign.
+
+    A controller depends on the nominal arm, the scenario's controller parameters, the control period
+    and the network seed, never on the sample's plant: it is designed (e.g. the LMI (17) solved) the first
+    time and deep-copied after, which gives the same controller as a new design, in milliseconds.
+    """
+    import copy
+    import warnings
+
+    name = task["controller"]
+    key = (task["scenario"], name, task.get("net_seed", 0), task["dt"], exp.nominal.name, str(exp.nominal.urdf_path),
+           repr(exp.controller_params.get(name)))
+    proto = _PROTOTYPES.get(key)
+    if proto is None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            proto = exp.controller(task["controller"], seed=task.get("net_seed", 0))
+        if len(_PROTOTYPES) >= _PROTOTYPES_MAX:  # memory stays flat over campaigns in one process
+            _PROTOTYPES.pop(next(iter(_PROTOTYPES)))
+        _PROTOTYPES[key] = proto
+    return copy.deepcopy(proto)
+
+
+def run_batch(tasks: list) -> list:
+    """:func:`run_one` for each task of a batch (one job of a worker), in order."""
+    return [run_one(t) for t in tasks]
+
+
+def _batches(tasks: list, workers: int) -> list:
+    """The tasks in batches, one job each: about four per worker, at most 16 runs, one controller per batch."""
+    size = max(1, min(16, math.ceil(len(tasks) / (4 * max(workers, 1)))))
+    ordered = sorted(tasks, key=lambda t: (t["controller"], t["sample"]["index"]))
+    return [ordered[i:i + size] for i in range(0, len(ordered), size)]
 
 
 def _experiment(preset, scen, actual, sample: dict, task: dict):
@@ -166,7 +204,7 @@ def _local(tasks, workers: int):
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
-        futures = [pool.submit(run_one, t) for t in tasks]
+        futures = [pool.submit(run_batch, b) for b in _batches(tasks, workers)]
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
     processes = list(getattr(pool, "_processes", {}).values())
@@ -174,7 +212,7 @@ def _local(tasks, workers: int):
     try:
         for f in as_completed(futures):
             try:
-                yield f.result()
+                yield from f.result()
             except BrokenProcessPool as exc:
                 raise CampaignError("a worker process died (killed by the system, out of memory?); the finished "
                                     "runs are kept: continue with --resume") from exc
@@ -225,12 +263,12 @@ def _ray(tasks, address: str | None, workers: int):
                                 f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''}") from None
     pending = []
     try:
-        remote = ray.remote(num_cpus=1)(run_one)
-        pending = [remote.remote(t) for t in tasks]
+        remote = ray.remote(num_cpus=1)(run_batch)
+        pending = [remote.remote(b) for b in _batches(tasks, workers)]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for ref in done:
-                yield ray.get(ref)
+                yield from ray.get(ref)
     finally:
         for ref in pending:  # Ctrl-C or an error: do not leave tasks running on the cluster
             try:

@@ -112,3 +112,35 @@ def test_existing_output_refused_then_resumed(tmp_path):
     assert again == full
 
 # a full disk is injected for real (RLIMIT_FSIZE in a subprocess) in tests/test_durability.py
+
+
+def test_controller_built_once_per_process_gives_the_same_records():
+    """run_one designs a controller once per process and copies it: the records equal fresh designs."""
+    from hybridctl import campaign
+    from hybridctl import scenarios as sc
+
+    scen = sc.get("default", "two_link")
+    tasks = [{"scenario": scen.name, "controller": "hybrid", "sample": scen.sample(i, 3), "duration": 0.2,
+              "dt": 1e-3} for i in range(2)]
+    campaign._PROTOTYPES.clear()
+    fresh = []
+    for t in tasks:  # a new design for every run
+        fresh.append(campaign.run_one(t))
+        campaign._PROTOTYPES.clear()
+    cached = campaign.run_batch(tasks)
+    assert len(campaign._PROTOTYPES) == 1
+    for a, b in zip(fresh, cached):
+        a.pop("wall_time"), b.pop("wall_time")
+        assert a == b and a["status"] == "ok"
+
+
+def test_batches_cover_every_task_once():
+    from hybridctl.campaign import _batches
+
+    tasks = [{"controller": c, "sample": {"index": i}} for i in range(37) for c in ("ctc", "hybrid")]
+    for workers in (1, 2, 8):
+        batches = _batches(tasks, workers)
+        flat = [(t["controller"], t["sample"]["index"]) for b in batches for t in b]
+        assert sorted(flat) == sorted((t["controller"], t["sample"]["index"]) for t in tasks)
+        assert all(len(b) <= 16 for b in batches)
+        assert all(len({t["controller"] for t in b}) <= 2 for b in batches)

@@ -7,6 +7,12 @@ sample runs exactly the period of :func:`hybridctl.simulate` (the same code: the
 the plant's clamp and RK4 step, the divergence check, the logging), so every record of a sample is
 identical to its single run. A sample that diverges or fails stops there; the others go on.
 
+Where every plant is a :class:`~hybridctl.plants.PinocchioPlant` on its lean step and every controller
+the compiled hybrid or CTC (numba installed), the batch goes further: the controllers' kernels, the RK4
+stage arithmetic, the divergence check and the clamp run as one compiled call each for the whole
+batch (the same per-sample loops as a single run, so the records are still identical), and only the
+Pinocchio calls (crba, nonLinearEffects or rnea, 4 aba) are made per sample.
+
 The controllers come from ``controller_factory``: a zero-argument callable returning a fresh controller,
 or a controller, copied once per sample (``copy.deepcopy``: no design step is repeated, e.g. the LMI
 (17) of the hybrid controller is solved once).
@@ -18,11 +24,12 @@ import copy
 import time
 
 import numpy as np
+import pinocchio as pin
 
 from . import disturbances as _dist
 from ._validate import positive, state_shapes
 from .errors import DivergenceError, ParameterError, ShapeError, SourceError
-from .simulate import _check_controller_fits, _Lane, _Log, _metadata, _progress, _reference, as_plant
+from .simulate import _blame, _check_controller_fits, _Lane, _Log, _metadata, _progress, _reference, as_plant
 from .trajectories import evaluate
 
 
@@ -153,7 +160,12 @@ def simulate_batch(plants, controller_factory, reference, T: float, *, q0=None, 
         p.reset(q, v)
         c.reset()
         lanes.append(_Lane(p, c, reference, m, d, _Log(N, nq, nv, dt)))
-    ends, wall = _run(lanes, reference, ref0, shared, N, nq, nv, _progress(N, progress))
+    lockstep = _Lockstep.of(lanes)
+    if lockstep is not None:
+        ends, wall = lockstep.run(reference, ref0, shared, N, nq, nv, _progress(N, progress))
+    else:
+        ends, wall = _run(lanes, reference, ref0, shared, N, nq, nv, _progress(N, progress))
+    metas = [{"batch": {"lockstep": lockstep is not None}, **(m or {})} for m in metas]
     return _results(lanes, ends, wall, robot, reference, disturbance, dists, dt, T, metas, on_divergence, on_error)
 
 
@@ -189,6 +201,213 @@ def _run(lanes, reference, ref0, shared, N: int, nq: int, nv: int, bar):
     return ends, time.perf_counter() - wall0
 
 
+class _Lockstep:
+    """The compiled lockstep of a batch of lean PinocchioPlants and compiled controllers (module docstring)."""
+
+    @classmethod
+    def of(cls, lanes):
+        """A lockstep for ``lanes``, or None where one of them needs the general period."""
+        from .controllers import _kernels as K
+        from .controllers.ctc import ComputedTorque
+        from .controllers.hybrid import HybridController
+        from .plants import PinocchioPlant
+
+        if K.BATCH_KERNELS is None:
+            return None
+        for lane in lanes:
+            p = lane.plant
+            if type(p) is not PinocchioPlant or not p._lean or p.substeps != 1 or lane.measure is not None \
+                    or lane.dist is not lanes[0].dist:
+                return None
+        ctrls = [lane.controller for lane in lanes]
+        if all(type(c) is HybridController and c.kernel == "numba" and c._e_slot is None for c in ctrls) \
+                and len({c._C.size for c in ctrls}) == 1:
+            return cls(lanes, "hybrid", K)
+        if all(type(c) is ComputedTorque and c._fast for c in ctrls):
+            return cls(lanes, "ctc", K)
+        return None
+
+    def __init__(self, lanes, kind: str, K):
+        self.lanes, self.kind, self.K = lanes, kind, K
+        self.kernels = K.BATCH_KERNELS
+        plants = [lane.plant for lane in lanes]
+        n_s, log = len(lanes), lanes[0].log
+        N, nq, nv = log.N, log.q.shape[1], log.v.shape[1]
+        self.RK = np.zeros((n_s, 10, nv))
+        for i, p in enumerate(plants):
+            self.RK[i, K.RK_Q], self.RK[i, K.RK_V] = p.q, p.v
+        self.A = np.zeros((n_s, nv))
+        self.LIM = np.array([p.limits for p in plants])
+        self.COUNT = np.array([p.saturation_count for p in plants])
+        self.EXCESS = np.array([p.saturation_excess for p in plants])
+        self.clamp = any(p._clamp for p in plants)
+        self.MAXV = np.array([p.max_velocity for p in plants])
+        # the signals of every sample in one array each; each sample's log holds views of its rows
+        self.Q, self.V = np.empty((n_s, N + 1, nq)), np.empty((n_s, N + 1, nv))
+        self.QD, self.VD, self.AD = np.empty((n_s, N + 1, nq)), np.empty((n_s, N + 1, nv)), np.empty((n_s, N + 1, nv))
+        self.TAU, self.TAUC, self.TAUD = np.empty((n_s, N, nv)), np.empty((n_s, N, nv)), np.zeros((n_s, N, nv))
+        ctrls = [lane.controller for lane in lanes]
+        if kind == "hybrid":
+            from .controllers.hybrid import PART_ROWS
+
+            self.Cs = np.array([c._C for c in ctrls])
+            self.STs = np.array([c._ST for c in ctrls])
+            self.Ms, self.Hs = np.zeros((n_s, nv, nv)), np.zeros((n_s, nv))
+            self.OUT = np.zeros((n_s, 9, nv))
+            self.PARTS, self.WN = np.zeros((n_s, N, len(PART_ROWS), nv)), np.zeros((n_s, N))
+        else:
+            self.KP, self.KV = np.array([c._kp for c in ctrls]), np.array([c._kv for c in ctrls])
+        for i, lane in enumerate(lanes):
+            lg = lane.log
+            lg.q, lg.v, lg.q_d, lg.v_d, lg.a_d = self.Q[i], self.V[i], self.QD[i], self.VD[i], self.AD[i]
+            lg.tau, lg.tau_cmd, lg.tau_d = self.TAU[i], self.TAUC[i], self.TAUD[i]
+            if kind == "hybrid":
+                lg.parts = {name: self.PARTS[i, :, j] for j, name in enumerate(PART_ROWS)}
+                lg.signals = {"W_norm": self.WN[i]}
+            else:
+                lg.parts = {"tau0": self.TAU[i]}  # CTC's torque is τ0
+
+    def _control(self, t, k, qd, vd, ad, act, models):
+        """The commanded torques of the active samples, (n_s, nv); the parts logged."""
+        RK, kern = self.RK, self.kernels
+        if self.kind == "hybrid":
+            Ms, Hs = self.Ms, self.Hs
+            for i in act:
+                m, d = models[i]
+                q, v = RK[i, 0], RK[i, 1]
+                Ms[i] = pin.crba(m, d, q)
+                Hs[i] = pin.nonLinearEffects(m, d, q, v)
+            kern["hybrid_step_batch_loops"](t, RK, qd, vd, ad, Ms, Hs, self.Cs, self.STs, self.active, self.OUT)
+            self.PARTS[act, k] = self.OUT[act, 1:7]
+            self.WN[act, k] = self.STs[act, self.K.S_NORM]
+            return self.OUT[:, 0]
+        A = self.A
+        kern["ctc_accel_batch_loops"](RK, qd, vd, ad, self.KP, self.KV, self.active, A)
+        tau = np.empty_like(A)
+        for i in act:
+            m, d = models[i]
+            tau[i] = pin.rnea(m, d, RK[i, 0], RK[i, 1], A[i])
+        return tau
+
+    def _step(self, tau, t, h, dist, act):
+        """One RK4 period of the active samples; their divergence flags."""
+        RK, A, kern = self.RK, self.A, self.kernels
+        if dist is not None:  # checked as the plant checks it (a SourceError ends every sample's run)
+            check = self.lanes[act[0]].plant._disturbance
+            d0, d1, d2 = check(dist, t), check(dist, t + 0.5 * h), check(dist, t + h)
+            for i in act:
+                self.lanes[i].plant._last_disturbance = (d0, d1, d2)
+            us = (tau + d0, tau + d1, tau + d1, tau + d2)
+        else:
+            d0 = None
+            us = (tau, tau, tau, tau)
+        aba, stage = pin.aba, kern["rk4_stage_batch_loops"]
+        for s in range(4):
+            u = us[s]
+            for i in act:
+                m, d = self.plant_models[i]
+                A[i] = aba(m, d, RK[i, 0], RK[i, 1], u[i]) if s == 0 else aba(m, d, RK[i, 2], RK[i, 3], u[i])
+            if s < 3:
+                stage(RK, A, s + 1, h, self.active)
+        div = np.zeros(len(self.lanes), dtype=np.bool_)
+        kern["rk4_finish_batch_loops"](RK, A, h, self.MAXV, self.active, div)
+        return d0, div
+
+    def run(self, reference, ref0, shared, N: int, nq: int, nv: int, bar):
+        """The lockstep loop; per lane ``(k_done, failure, wall)`` as :func:`_run` returns them."""
+        from .plants.pinocchio import PinocchioPlant  # noqa: F401 - the plants' own state is synced below
+
+        lanes, n_s = self.lanes, len(self.lanes)
+        ends: list = [None] * n_s
+        models = [(lane.controller.ctc.model, lane.controller.ctc.data) if self.kind == "hybrid"
+                  else (lane.controller.model, lane.controller.data) for lane in lanes]
+        self.plant_models = [(lane.plant.model, lane.plant.data) for lane in lanes]
+        act = list(range(n_s))
+        self.active = np.array(act, dtype=np.int64)
+        ts, h = lanes[0].log.t.tolist(), lanes[0].log.dt
+        dist = lanes[0].dist
+        qd, vd, ad = ref0
+        wall0 = time.perf_counter()
+        try:
+            for k in range(N + 1):
+                t = ts[k]
+                if k > 0:
+                    qd, vd, ad = _reference(reference, t, nq, nv)
+                if shared is not None:
+                    shared.clear()
+                self.Q[act, k], self.V[act, k] = self.RK[act, 0], self.RK[act, 1]
+                self.QD[act, k], self.VD[act, k], self.AD[act, k] = qd, vd, ad
+                if k == N:
+                    for i in act:
+                        ends[i] = (N, None, time.perf_counter() - wall0)
+                    break
+                tau_c = self._control(t, k, qd, vd, ad, act, models)
+                self.TAUC[act, k] = tau_c[act]
+                if self.clamp:
+                    tau = np.empty_like(tau_c)
+                    self.kernels["clamp_batch_loops"](tau_c, self.LIM, self.COUNT, self.EXCESS, self.active, tau)
+                else:
+                    tau = tau_c
+                self.TAU[act, k] = tau[act]
+                try:
+                    d0, div = self._step(tau, t, h, dist, act)
+                except SourceError as exc:  # a bad disturbance value: every sample keeps its run so far
+                    for i in act:
+                        ends[i] = (k, (exc.source, k, f"{exc} (period {k})"), time.perf_counter() - wall0)
+                    break
+                if d0 is not None:
+                    self.TAUD[act, k] = d0
+                if div.any():
+                    act = self._stop_diverged(act, div, k, t, reference, ends, wall0)
+                    self.active = np.array(act, dtype=np.int64)
+                    if not act:
+                        break
+                if bar is not None and k % 200 == 0:
+                    bar.update(200 if k else 1)
+        finally:
+            if bar is not None:
+                bar.close()
+            self._sync()
+        return ends, time.perf_counter() - wall0
+
+    def _stop_diverged(self, act, div, k, t, reference, ends, wall0):
+        """The samples that diverged in period k end there, as in :meth:`hybridctl.simulate._Lane.period`."""
+        from .simulate import _at
+
+        still = []
+        for i in act:
+            if not div[i]:
+                still.append(i)
+                continue
+            lane = self.lanes[i]
+            log, plant = lane.log, lane.plant
+            self._sync_one(i)
+            log.q[k + 1], log.v[k + 1] = plant.q, plant.v
+            log.q_d[k + 1], log.v_d[k + 1], log.a_d[k + 1] = reference(log.t[k + 1])
+            blamed = _blame(log, k, plant)
+            failure = ("divergence", k, None) if blamed is None else \
+                (blamed[0], k, _at(f"the {blamed[0]} {blamed[1]}", t, k))
+            ends[i] = (k + 1, failure, time.perf_counter() - wall0)
+        return still
+
+    def _sync_one(self, i: int) -> None:
+        """Sample i's plant and controller state from the batch arrays."""
+        lane = self.lanes[i]
+        p = lane.plant
+        p.q, p.v = self.RK[i, 0].copy(), self.RK[i, 1].copy()
+        p._checked = None
+        p.saturation_count[:] = self.COUNT[i]
+        p.saturation_excess[:] = self.EXCESS[i]
+        if self.kind == "hybrid":
+            c = lane.controller
+            c._ST[:] = self.STs[i]
+            c._out = self.OUT[i].copy()
+
+    def _sync(self) -> None:
+        for i in range(len(self.lanes)):
+            self._sync_one(i)
+
+
 def _results(lanes, ends, wall, robot, reference, disturbance, dists, dt, T, metas, on_divergence, on_error):
     n = len(lanes)
     out, first_error, first_div = [], None, None
@@ -197,7 +416,7 @@ def _results(lanes, ends, wall, robot, reference, disturbance, dists, dt, T, met
         div = None
         if failure is not None and failure[0] == "divergence":
             div = {"time": float(log.t[k_done]), **plant.divergence()}
-        meta = {"batch": {"index": i, "size": n}, **(metas[i] or {})}
+        meta = {**metas[i], "batch": {"index": i, "size": n, **metas[i]["batch"]}}
         d_repr = disturbance if not isinstance(disturbance, (list, tuple)) else disturbance[i]
         # the batch's wall time shared among its samples: each one's share of the CPU
         result = log.result(k_done, plant.robot.model, saturation=plant.saturation(k_done),

@@ -9,6 +9,7 @@ import pytest
 
 import hybridctl as hc
 from hybridctl.batch import simulate_batch
+from hybridctl.controllers import _kernels as K
 from hybridctl.errors import DivergenceError, ParameterError, ShapeError, SourceError
 
 FIELDS = ("t", "q", "v", "q_d", "v_d", "a_d", "e", "edot", "tau", "tau_cmd", "tau_d")
@@ -41,7 +42,7 @@ def test_two_link_batch_equals_single_runs(two_link):
     assert len(results) == 4
     for plant, res in zip(plants, results):
         assert_same(res, hc.simulate(plant, _hybrid(two_link), ref, T=1.0, disturbance=dist, progress=False))
-        assert res.meta["batch"]["size"] == 4
+        assert res.meta["batch"]["size"] == 4 and res.meta["batch"]["lockstep"] == (K.BATCH_KERNELS is not None)
     assert results[0].meta["batch"]["index"] == 0 and results[3].meta["batch"]["index"] == 3
 
 
@@ -110,3 +111,35 @@ def test_bad_batches(two_link, ur5):
         simulate_batch([two_link], ctc, ref, T=0.1005)
     with pytest.raises(ParameterError, match="controller_factory"):
         simulate_batch([two_link], 3, ref, T=0.1)
+
+
+def test_lockstep_is_used_and_a_bad_shared_disturbance_fails_every_sample(two_link, monkeypatch):
+    from hybridctl.batch import _Lockstep
+
+    if K.BATCH_KERNELS is None:
+        pytest.skip("numba is not installed: the lockstep kernels are not there")
+    ref = hc.trajectories.paper_two_link()
+
+    def bad(t):
+        return np.zeros(3) if t > 0.1 else np.zeros(2)
+
+    res = simulate_batch([two_link, two_link], hc.ComputedTorque(two_link), ref, T=0.3, disturbance=bad,
+                         on_error="return")
+    single = None
+    try:
+        hc.simulate(two_link, hc.ComputedTorque(two_link), ref, T=0.3, disturbance=bad, progress=False)
+    except SourceError as exc:
+        single = exc
+    assert all(isinstance(r, SourceError) and r.source == "disturbance" for r in res)
+    assert_same(res[0].result, single.result)
+    assert str(single).split("; ")[0] in str(res[0])
+    # the generic period and the lockstep give the same records
+    plants = [hc.perturb(two_link, mass_scale=s) for s in (1.0, 2.0)]
+    from hybridctl import batch as B
+
+    fast = simulate_batch(plants, _hybrid(two_link), ref, T=0.5, disturbance=hc.disturbances.paper_two_link())
+    monkeypatch.setattr(_Lockstep, "of", classmethod(lambda cls, lanes: None))
+    slow = B.simulate_batch(plants, _hybrid(two_link), ref, T=0.5, disturbance=hc.disturbances.paper_two_link())
+    assert all(r.meta["batch"]["lockstep"] for r in fast) and not any(r.meta["batch"]["lockstep"] for r in slow)
+    for a, b in zip(fast, slow):
+        assert_same(a, b)

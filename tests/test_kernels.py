@@ -74,7 +74,8 @@ def test_kernel_implementations_agree(config, two_link, panda):
             W = rng.normal(size=(p, n))
             W *= np.sqrt(M_W) * (0.3, 0.999, 1.05, 1.5, 3.0, 0.0)[trial] / np.linalg.norm(W, axis=0)
             states = []
-            for impl in (K.hybrid_step, K.hybrid_step_loops, K.hybrid_step_numpy):
+            loops = getattr(K.hybrid_step_loops, "py_func", K.hybrid_step_loops)  # the loops run by Python
+            for impl in (K.hybrid_step, loops, K.hybrid_step_numpy):
                 ST = K.new_state(C, W)
                 rows = []
                 for k in range(3):  # three updates: the second and third apply the pending W step

@@ -574,9 +574,46 @@ def clamp_loops(tau_cmd, limits, count, excess):
     return tau
 
 
+# -- lockstep batches (hybridctl.batch): the per-sample kernels above, row by row, in one call -------------
+def hybrid_step_batch_loops(t, RK, q_d, v_d, a_d, Ms, Hs, Cs, STs, active, OUT):
+    """:func:`hybrid_step_loops` for each active sample i (state RK[i, RK_Q], RK[i, RK_V]); rows into OUT[i]."""
+    for i in active:
+        OUT[i] = hybrid_step_loops(t, RK[i, RK_Q], RK[i, RK_V], q_d, v_d, a_d, Ms[i], Hs[i], Cs[i], STs[i])
+
+
+def ctc_accel_batch_loops(RK, q_d, v_d, a_d, KP, KV, active, A):
+    """:func:`ctc_accel_loops` for each active sample into A[i]."""
+    for i in active:
+        A[i] = ctc_accel_loops(RK[i, RK_Q], RK[i, RK_V], q_d, v_d, a_d, KP[i], KV[i])
+
+
+def rk4_stage_batch_loops(RK, A, stage, h, active):
+    """:func:`rk4_stage_loops` for each active sample."""
+    for i in active:
+        rk4_stage_loops(RK[i], A[i], stage, h)
+
+
+def rk4_finish_batch_loops(RK, A, h, max_velocity, active, diverged):
+    """:func:`rk4_finish_loops` for each active sample (the new state stays in RK); diverged[i] set."""
+    for i in active:
+        _, _, d = rk4_finish_loops(RK[i], A[i], h, max_velocity[i])
+        diverged[i] = d
+
+
+def clamp_batch_loops(TAU_CMD, LIM, COUNT, EXCESS, active, TAU):
+    """:func:`clamp_loops` for each active sample into TAU[i]."""
+    for i in active:
+        TAU[i] = clamp_loops(TAU_CMD[i], LIM[i], COUNT[i], EXCESS[i])
+
+
 #: The loops' helpers, jitted before the kernels that call them.
 _HELPERS = ("_law_step_loops", "_law_columns_loops", "_clip_columns_loops", "_law_frobenius_loops", "_matvec_add",
-            "_sym_matvec", "_offsets_loops", "_command_loops", "_hidden_loops", "_switching_loops", "_network_loops")
+            "_sym_matvec", "_offsets_loops", "_command_loops", "_hidden_loops", "_switching_loops", "_network_loops",
+            "hybrid_step_loops", "ctc_accel_loops", "rk4_start_loops", "rk4_stage_loops", "rk4_finish_loops",
+            "clamp_loops")
+#: The lockstep kernels (:data:`BATCH_KERNELS` when numba is there).
+_BATCH = ("hybrid_step_batch_loops", "ctc_accel_batch_loops", "rk4_stage_batch_loops", "rk4_finish_batch_loops",
+          "clamp_batch_loops")
 
 
 # -- backend ----------------------------------------------------------------------------------------------
@@ -603,14 +640,15 @@ def _compile():
             g = globals()
             for name in _HELPERS:
                 g[name] = jit(g[name])
-            plant = tuple(jit(f) for f in (rk4_start_loops, rk4_stage_loops, rk4_finish_loops, clamp_loops))
-            return "numba", jit(hybrid_step_loops), jit(ctc_accel_loops), plant
-    return "numpy", hybrid_step_numpy, ctc_accel_numpy, None
+            plant = tuple(g[name] for name in ("rk4_start_loops", "rk4_stage_loops", "rk4_finish_loops", "clamp_loops"))
+            batch = dict(zip(_BATCH, (jit(g[name]) for name in _BATCH)))
+            return "numba", g["hybrid_step_loops"], g["ctc_accel_loops"], plant, batch
+    return "numpy", hybrid_step_numpy, ctc_accel_numpy, None, None
 
 
-BACKEND, hybrid_step, ctc_accel, PLANT_KERNELS = _compile()
+BACKEND, hybrid_step, ctc_accel, PLANT_KERNELS, BATCH_KERNELS = _compile()
 
 __all__ = ["BACKEND", "BLOCKS", "ROWS", "pack_constants", "block", "new_state", "forget_pending", "norm", "weights",
            "set_weights", "error_slot", "hybrid_step", "hybrid_step_numpy", "hybrid_step_loops", "ctc_accel",
-           "ctc_accel_numpy", "ctc_accel_loops", "PLANT_KERNELS", "rk4_start_loops", "rk4_stage_loops",
+           "ctc_accel_numpy", "ctc_accel_loops", "PLANT_KERNELS", "BATCH_KERNELS", "rk4_start_loops", "rk4_stage_loops",
            "rk4_finish_loops", "clamp_loops"]

@@ -425,8 +425,9 @@ def _results(lanes, ends, wall, robot, reference, disturbance, dists, dt, T, met
                             diverged=div is not None, divergence=div)
         if failure is not None and failure[0] != "divergence":
             source, k, message = failure
-            err = SourceError(f"sample {i}: {message}; the partial result is in .result", source=source,
+            err = SourceError(f"{message}; the partial result is in .result", source=source,
                               time=float(log.t[k]), result=result)
+            err.sample = i  # which sample of the batch (the message is the single run's)
             first_error = first_error or err
             out.append(err if on_error == "return" else result)
             continue

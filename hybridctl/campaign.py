@@ -52,56 +52,76 @@ except ImportError:  # pragma: no cover - Windows: no folder lock
 FORMAT = "hybridctl-campaign-1"
 
 
-def run_one(task: dict) -> dict:
-    """Run one (sample, controller) case; returns its JSON record (never raises for a bad run)."""
-
+def _base(task: dict):
+    """(scenario, preset, the record's identity) of a task."""
     from . import scenarios as sc
     from .presets import presets
 
-    t0 = time.perf_counter()
     scen = sc.get(task["scenario"])
-    p = presets[scen.preset]
     s = task["sample"]
-    rec = {"sample": s["index"], "controller": task["controller"], "scenario": scen.name, "params": s}
-    try:
-        nominal = p.nominal()
-        kw = {"mass_spread": s["mass_spread"], "com_spread": s["com_spread"], "seed": s["perturb_seed"]}
-        if s["payload"] > 0:
-            kw.update(payload=s["payload"], payload_frame=p.ee_frame)
-        if s["mass_scale"] != 1.0:
-            kw["mass_scale"] = s["mass_scale"]
-        if s["length_scale"] != 1.0:
-            kw["length_scale"] = s["length_scale"]
-        if s["mass_spread"] == 0 and s["com_spread"] == 0:
-            kw.pop("seed")
-        from .perturb import perturb
+    return scen, presets[scen.preset], {"sample": s["index"], "controller": task["controller"], "scenario": scen.name,
+                                        "params": s}
 
-        actual = perturb(nominal, load_geometry=False, **kw)
-        exp = _experiment(p, scen, actual, s, task)
-        ctrl = _controller(exp, task)
-        r = exp.run(ctrl, on_divergence="return", progress=False, max_velocity=task.get("max_velocity", 1e3),
-                    meta={"sample": s["index"]})
-        dt = task["dt"]
-        sat = r.saturation["count"]
-        rec.update({
-            "status": "diverged" if r.diverged else "ok",
-            "diverged": bool(r.diverged),
-            "divergence_time": r.divergence["time"] if r.diverged else None,
-            "divergence_joint": r.divergence["joint"] if r.diverged else None,
-            "L2": r.l2().tolist(),
-            "max_abs_error": float(np.max(np.abs(r.e))),
-            "rms_torque": float(np.sqrt(np.mean(r.tau**2))) if len(r.tau) else 0.0,
-            "chattering": float(np.mean(np.abs(np.diff(r.tau, axis=0))) / dt) if len(r.tau) > 1 else 0.0,
-            "saturated_fraction": float(np.mean(np.any(np.abs(r.tau_cmd) > r.saturation["limits"], axis=1)))
-            if len(r.tau) else 0.0,
-            "saturated": bool(sat.sum() > 0),
-            "actual_urdf": str(actual.urdf_path),
-        })
-    except HybridCtlError as exc:
+
+def _prepare(task: dict, scen, p):
+    """The sample's actual arm and its experiment."""
+    from .perturb import perturb
+
+    s = task["sample"]
+    kw = {"mass_spread": s["mass_spread"], "com_spread": s["com_spread"], "seed": s["perturb_seed"]}
+    if s["payload"] > 0:
+        kw.update(payload=s["payload"], payload_frame=p.ee_frame)
+    if s["mass_scale"] != 1.0:
+        kw["mass_scale"] = s["mass_scale"]
+    if s["length_scale"] != 1.0:
+        kw["length_scale"] = s["length_scale"]
+    if s["mass_spread"] == 0 and s["com_spread"] == 0:
+        kw.pop("seed")
+    actual = perturb(p.nominal(), load_geometry=False, **kw)
+    return actual, _experiment(p, scen, actual, s, task)
+
+
+def _record(rec: dict, r, dt: float, actual) -> dict:
+    """The outcome of a run into its record."""
+    sat = r.saturation["count"]
+    rec.update({
+        "status": "diverged" if r.diverged else "ok",
+        "diverged": bool(r.diverged),
+        "divergence_time": r.divergence["time"] if r.diverged else None,
+        "divergence_joint": r.divergence["joint"] if r.diverged else None,
+        "L2": r.l2().tolist(),
+        "max_abs_error": float(np.max(np.abs(r.e))),
+        "rms_torque": float(np.sqrt(np.mean(r.tau**2))) if len(r.tau) else 0.0,
+        "chattering": float(np.mean(np.abs(np.diff(r.tau, axis=0))) / dt) if len(r.tau) > 1 else 0.0,
+        "saturated_fraction": float(np.mean(np.any(np.abs(r.tau_cmd) > r.saturation["limits"], axis=1)))
+        if len(r.tau) else 0.0,
+        "saturated": bool(sat.sum() > 0),
+        "actual_urdf": str(actual.urdf_path),
+    })
+    return rec
+
+
+def _error(rec: dict, exc: Exception) -> dict:
+    if isinstance(exc, HybridCtlError):
         rec.update({"status": "error", "error": f"{type(exc).__name__}: {exc}", "diverged": False})
-    except Exception as exc:  # noqa: BLE001 - one odd sample must not end a night-long campaign; it is recorded
+    else:  # one odd sample must not end a night-long campaign; it is recorded
         rec.update({"status": "error", "error": f"internal {type(exc).__name__}: {exc} (please report)",
                     "diverged": False})
+    return rec
+
+
+def run_one(task: dict) -> dict:
+    """Run one (sample, controller) case; returns its JSON record (never raises for a bad run)."""
+    t0 = time.perf_counter()
+    scen, p, rec = _base(task)
+    try:
+        actual, exp = _prepare(task, scen, p)
+        ctrl = _controller(exp, task)
+        r = exp.run(ctrl, on_divergence="return", progress=False, max_velocity=task.get("max_velocity", 1e3),
+                    meta={"sample": task["sample"]["index"]})
+        _record(rec, r, task["dt"], actual)
+    except Exception as exc:  # noqa: BLE001 - recorded (see _error)
+        _error(rec, exc)
     rec["wall_time"] = time.perf_counter() - t0
     return rec
 
@@ -136,8 +156,56 @@ def _controller(exp, task: dict):
 
 
 def run_batch(tasks: list) -> list:
-    """:func:`run_one` for each task of a batch (one job of a worker), in order."""
-    return [run_one(t) for t in tasks]
+    """The records of a batch of tasks (one job of a worker), in order: the runs that share a controller,
+    horizon and plant kind in lockstep (:func:`hybridctl.batch.simulate_batch`, records identical to
+    :func:`run_one`'s), the others one by one."""
+    groups: dict = {}
+    for j, t in enumerate(tasks):
+        key = (t["scenario"], t["controller"], t.get("net_seed", 0), t["duration"], t["dt"], t.get("plant"),
+               t.get("max_velocity", 1e3))
+        groups.setdefault(key, []).append(j)
+    out: list = [None] * len(tasks)
+    for idx in groups.values():
+        recs = _run_lockstep([tasks[j] for j in idx]) if len(idx) > 1 else [run_one(tasks[idx[0]])]
+        for j, rec in zip(idx, recs):
+            out[j] = rec
+    return out
+
+
+def _run_lockstep(tasks: list) -> list:
+    """Tasks that differ only by their sample, as one batch; any setup failure falls back to run_one."""
+    from .batch import simulate_batch
+
+    t0 = time.perf_counter()
+    bases = [_base(t) for t in tasks]
+    recs = [b[2] for b in bases]
+    ready = []
+    for j, (t, (scen, p, rec)) in enumerate(zip(tasks, bases)):
+        try:
+            ready.append((j, *_prepare(t, scen, p)))
+        except Exception as exc:  # noqa: BLE001 - recorded, as run_one does
+            _error(rec, exc)
+    if ready:
+        first = tasks[ready[0][0]]
+        exp0 = ready[0][2]
+        try:
+            proto = _controller(exp0, first)
+            plants_ = [exp.make_plant(max_velocity=first.get("max_velocity", 1e3)) for _, _, exp in ready]
+            results = simulate_batch(
+                plants_, proto, exp0.reference, exp0.T, q0=exp0.q0, v0=exp0.v0, disturbance=exp0.disturbance,
+                dt=exp0.dt, measure=[exp.measure for _, _, exp in ready], on_divergence="return", on_error="return",
+                progress=False, meta=[{**exp.meta, "sample": tasks[j]["sample"]["index"]} for j, _, exp in ready])
+        except Exception:  # noqa: BLE001 - e.g. a plant kind that cannot be batched: the runs one by one
+            return [run_one(t) for t in tasks]
+        for (j, actual, _), r in zip(ready, results):
+            if isinstance(r, Exception):
+                _error(recs[j], r)
+            else:
+                _record(recs[j], r, tasks[j]["dt"], actual)
+    share = (time.perf_counter() - t0) / len(tasks)
+    for rec in recs:
+        rec["wall_time"] = share
+    return recs
 
 
 def _batches(tasks: list, workers: int) -> list:
@@ -192,8 +260,8 @@ def _stop_pool(pool, processes) -> None:
 
 def _local(tasks, workers: int):
     if workers <= 1:
-        for t in tasks:
-            yield run_one(t)
+        for b in _batches(tasks, 1):
+            yield from run_batch(b)
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed

@@ -87,11 +87,12 @@ def test_per_sample_disturbances_and_a_failing_one(two_link):
 
     args = ([two_link, two_link], hc.ComputedTorque(two_link), ref)
     res = simulate_batch(*args, T=0.3, disturbance=[good, bad], on_error="return")
-    assert isinstance(res[1], SourceError) and res[1].source == "disturbance" and "sample 1" in str(res[1])
+    assert isinstance(res[1], SourceError) and res[1].source == "disturbance" and res[1].sample == 1
     assert_same(res[0], hc.simulate(two_link, hc.ComputedTorque(two_link), ref, T=0.3, disturbance=good,
                                     progress=False))
-    with pytest.raises(SourceError, match="sample 1"):
+    with pytest.raises(SourceError, match="disturbance returned a non-finite torque") as info:
         simulate_batch(*args, T=0.3, disturbance=[good, bad])
+    assert info.value.sample == 1
 
 
 def test_bad_batches(two_link, ur5):
@@ -132,7 +133,7 @@ def test_lockstep_is_used_and_a_bad_shared_disturbance_fails_every_sample(two_li
         single = exc
     assert all(isinstance(r, SourceError) and r.source == "disturbance" for r in res)
     assert_same(res[0].result, single.result)
-    assert str(single).split("; ")[0] in str(res[0])
+    assert str(single) == str(res[0])
     # the generic period and the lockstep give the same records
     plants = [hc.perturb(two_link, mass_scale=s) for s in (1.0, 2.0)]
     from hybridctl import batch as B

@@ -144,3 +144,19 @@ def test_batches_cover_every_task_once():
         assert sorted(flat) == sorted((t["controller"], t["sample"]["index"]) for t in tasks)
         assert all(len(b) <= 16 for b in batches)
         assert all(len({t["controller"] for t in b}) <= 2 for b in batches)
+
+
+@pytest.mark.parametrize("scenario", ["two_link/default", "panda/noisy"])
+def test_a_lockstep_batch_records_what_run_one_records(scenario):
+    """run_batch runs the samples of a controller in lockstep: each record equals run_one's (sensor noise too)."""
+    from hybridctl import campaign
+
+    scen = sc.get(scenario)
+    for controller in ("hybrid", "ctc"):
+        tasks = [{"scenario": scen.name, "controller": controller, "sample": scen.sample(i, 5), "duration": 0.2,
+                  "dt": 1e-3} for i in range(3)]
+        batch = campaign.run_batch(tasks)
+        for t, b in zip(tasks, batch):
+            a = campaign.run_one(t)
+            a.pop("wall_time"), b.pop("wall_time")
+            assert a == b and a["status"] == "ok", (a, b)

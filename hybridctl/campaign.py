@@ -131,34 +131,53 @@ _PROTOTYPES: dict = {}
 _PROTOTYPES_MAX = 8
 
 
-def _controller(exp, task: dict):
-    """A fresh copy of this task's controller, built once per process and campaign.
+def _key(exp, name: str, net_seed, dt: float) -> tuple:
+    """What a controller of ``exp`` depends on: its name, network seed, control period, the nominal arm and the
+    experiment's parameters for it (never the sample's plant, nor the scenario otherwise)."""
+    return (name, net_seed, float(dt), exp.nominal.name, str(exp.nominal.urdf_path),
+            repr(exp.controller_params.get(name)))
 
-    A controller depends on the nominal arm, the scenario's controller parameters, the control period
-    and the network seed, never on the sample's plant: it is designed (e.g. the LMI (17) solved) the first
-    time and deep-copied after, which gives the same controller as a new design, in milliseconds.
+
+def _remember(key: tuple, controller) -> None:
+    if key not in _PROTOTYPES:
+        if len(_PROTOTYPES) >= _PROTOTYPES_MAX:  # memory stays flat over campaigns in one process
+            _PROTOTYPES.pop(next(iter(_PROTOTYPES)))
+        _PROTOTYPES[key] = controller
+
+
+def _controller(exp, task: dict):
+    """A fresh copy of this task's controller, designed once per campaign.
+
+    A controller depends on the nominal arm, the experiment's controller parameters, the control period
+    and the network seed (:func:`_key`), never on the sample's plant: it is designed (e.g. the LMI (17)
+    solved) once, by the campaign's check before it starts (:func:`_preflight`, whose controllers go to
+    every worker) or else by the worker's first run, and deep-copied after, which gives the same
+    controller as a new design, in milliseconds.
     """
     import copy
     import warnings
 
-    name = task["controller"]
-    key = (task["scenario"], name, task.get("net_seed", 0), task["dt"], exp.nominal.name, str(exp.nominal.urdf_path),
-           repr(exp.controller_params.get(name)))
+    key = _key(exp, task["controller"], task.get("net_seed", 0), task["dt"])
     proto = _PROTOTYPES.get(key)
     if proto is None:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
             proto = exp.controller(task["controller"], seed=task.get("net_seed", 0))
-        if len(_PROTOTYPES) >= _PROTOTYPES_MAX:  # memory stays flat over campaigns in one process
-            _PROTOTYPES.pop(next(iter(_PROTOTYPES)))
-        _PROTOTYPES[key] = proto
+        _remember(key, proto)
     return copy.deepcopy(proto)
 
 
-def run_batch(tasks: list) -> list:
+def _adopt(prototypes: dict | None) -> None:
+    """Controllers designed by the parent process (a worker starts with them)."""
+    for key, ctrl in (prototypes or {}).items():
+        _remember(key, ctrl)
+
+
+def run_batch(tasks: list, prototypes: dict | None = None) -> list:
     """The records of a batch of tasks (one job of a worker), in order: the runs that share a controller,
     horizon and plant kind in lockstep (:func:`hybridctl.batch.simulate_batch`, records identical to
-    :func:`run_one`'s), the others one by one."""
+    :func:`run_one`'s), the others one by one. ``prototypes``: controllers already designed (:func:`_key`)."""
+    _adopt(prototypes)
     groups: dict = {}
     for j, t in enumerate(tasks):
         key = (t["scenario"], t["controller"], t.get("net_seed", 0), t["duration"], t["dt"], t.get("plant"),
@@ -238,8 +257,10 @@ def rerun(record: dict, *, duration: float, dt: float = 1e-3):
 
 
 # -- backends ---------------------------------------------------------------------------------------------
-def _worker_init() -> None:
-    """In each local worker: ignore SIGINT (Ctrl-C reaches the whole process group; the parent stops the pool)."""
+def _worker_init(prototypes: dict | None = None) -> None:
+    """In each local worker: ignore SIGINT (Ctrl-C reaches the whole process group; the parent stops the pool);
+    take the controllers the parent designed."""
+    _adopt(prototypes)
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
@@ -271,7 +292,8 @@ def _local(tasks, workers: int):
     # then cannot kill a starting worker); each worker then ignores it, and the parent gets it afterwards.
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
+                                   initargs=(dict(_PROTOTYPES),))
         futures = [pool.submit(run_batch, b) for b in _batches(tasks, workers)]
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
@@ -332,7 +354,8 @@ def _ray(tasks, address: str | None, workers: int):
     pending = []
     try:
         remote = ray.remote(num_cpus=1)(run_batch)
-        pending = [remote.remote(b) for b in _batches(tasks, workers)]
+        protos = ray.put(dict(_PROTOTYPES))  # the controllers designed here, sent once
+        pending = [remote.remote(b, protos) for b in _batches(tasks, workers)]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for ref in done:
@@ -556,7 +579,8 @@ def _preflight(robot: str, controller: str, dt: float) -> None:
     exp = preset.experiment(actual=preset.nominal(), T=dt, dt=dt)  # the nominal as plant: writes nothing
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        exp.controller(controller)
+        ctrl = exp.controller(controller)
+    _remember(_key(exp, controller, 0, dt), ctrl)  # designed once: the workers get it (see _controller)
 
 
 def _validate(robot, scenario, controllers, samples, duration, seed, backend, workers, address, dt, plant=None):

@@ -526,12 +526,13 @@ class HybridController(ControllerBase):
     def __getstate__(self) -> dict:
         """For copy and pickle: the views into the kernel's state array are rebuilt, not copied."""
         state = self.__dict__.copy()
-        for key in ("_W_view", "_e_slot", "_step"):
+        for key in ("_W_view", "_e_slot", "_step", "_switch"):  # _switch may be a closure: rebuilt
             state.pop(key, None)
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
+        self._switch = make_switch(self.switch_kind, self.epsilon)
         self._W_view = self._e_slot = None
         if self._C is not None:
             self._W_view = _kernels.weights(self._C, self._ST)

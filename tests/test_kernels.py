@@ -316,3 +316,14 @@ def test_copied_and_pickled_controllers_run_alike(two_link):
             np.testing.assert_array_equal(c.update(1e-3 * k, *x), tau)
     for c in clones:
         np.testing.assert_array_equal(c.W, ctrl.W)
+
+
+def test_paper_configuration_runs_the_bit_identical_numpy_kernel(two_link):
+    """The paper's chaotic sign-switched loop keeps the textbook update's exact bits (10 s, every record)."""
+    paper = hc.controllers.make("hybrid_paper", two_link)
+    assert paper.kernel == "numpy" and _ctrl(two_link).kernel == K.BACKEND
+    assert paper.use_kernel("auto").kernel == "numpy"
+    a = _paper_run(paper, two_link, T=10.0)
+    b = _paper_run(hc.controllers.make("hybrid_paper", two_link).use_kernel("reference"), two_link, T=10.0)
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.tau, b.tau)

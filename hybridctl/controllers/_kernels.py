@@ -46,6 +46,7 @@ import numpy as np
 H_N, H_NQ, H_P, H_M = 0, 1, 2, 3
 H_NN, H_HINF, H_VSC, H_VSPACE, H_PERJOINT, H_DIAG = 4, 5, 6, 7, 8, 9
 H_SWITCH = 10  # 0: sign, 1: sat, 2: tanh
+H_XCAT = 11  # 1: ‖x‖ as √(xᵀx) of x = [e; ė] in one dot product (the paper's κ does so), else √(eᵀe + ėᵀė)
 #: The blocks of C after the header, in order, with their sizes as functions of (n, p, m).
 BLOCKS = (("kp", lambda n, p, m: n), ("kv", lambda n, p, m: n), ("Kp", lambda n, p, m: n * n),
           ("Kv", lambda n, p, m: n * n), ("S_e", lambda n, p, m: n * n), ("S_v", lambda n, p, m: n * n),
@@ -72,8 +73,8 @@ def pack_constants(*, n: int, nq: int, p: int, m: int, flags: dict, switch: str,
     C = np.zeros(HEADER + sum(s for _, s in sizes))
     C[H_N], C[H_NQ], C[H_P], C[H_M] = n, nq, p, m
     for slot, key in ((H_NN, "nn"), (H_HINF, "hinf"), (H_VSC, "vsc"), (H_VSPACE, "vector_space"),
-                      (H_PERJOINT, "per_joint"), (H_DIAG, "diagonal_gains")):
-        C[slot] = 1.0 if flags[key] else 0.0
+                      (H_PERJOINT, "per_joint"), (H_DIAG, "diagonal_gains"), (H_XCAT, "x_concatenated")):
+        C[slot] = 1.0 if flags.get(key) else 0.0
     C[H_SWITCH] = SWITCH_CODES[switch]
     off = HEADER
     for i, (name, size) in enumerate(sizes):
@@ -230,7 +231,12 @@ def hybrid_step_numpy(t, q, v, q_d, v_d, a_d, M, H, C, ST):
         ST[S_T], ST[S_PENDING] = t, 1.0
     if C[H_VSC]:
         sw = _switch_numpy(int(C[H_SWITCH]), s, C[o[12]:o[12] + n])
-        kap = C[o[9]:o[9] + n] + C[o[10]:o[10] + n] * math.sqrt(e @ e + edot @ edot)
+        if C[H_XCAT]:
+            x = np.concatenate((e, edot))
+            nx = float(np.sqrt(x @ x))
+        else:
+            nx = math.sqrt(e @ e + edot @ edot)
+        kap = C[o[9]:o[9] + n] + C[o[10]:o[10] + n] * nx
         out[4] = -kap * sw
         out[5] = (-2.0 * math.sqrt(phi @ phi)) * C[o[11]:o[11] + n] * sw
     out[0] = out[1] + out[2] + out[3] + out[4] + out[5]

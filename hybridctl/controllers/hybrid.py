@@ -509,7 +509,7 @@ class HybridController(ControllerBase):
             return
         eps = 1.0 if self.epsilon is None or self.switch_kind == "sign" else np.asarray(self.epsilon, dtype=float)
         flags = dict(zip(TERMS, self._flags), vector_space=is_vector_space(self.model),
-                     per_joint=law.per_joint, diagonal_gains=self.ctc._diag)
+                     per_joint=law.per_joint, diagonal_gains=self.ctc._diag, x_concatenated=self.kappa is kappa_paper)
         self._C = _kernels.pack_constants(
             n=n, nq=self.model.nq, p=net.p, m=net.m, flags=flags, switch=self.switch_kind,
             blocks=dict(kp=self.ctc._kp, kv=self.ctc._kv, Kp=self.Kp, Kv=self.Kv, S_e=self._S_e, S_v=self._S_v,
@@ -521,7 +521,13 @@ class HybridController(ControllerBase):
         law.W, law.in_place = self._W_view, True
         self._kmodel, self._kdata = self.ctc.model, self.ctc.data
         self._out = None
-        self._select(_kernels.BACKEND)
+        self._select(self._auto_kernel())
+
+    def _auto_kernel(self) -> str:
+        """The kernel "auto" means: numba's, except for the paper's configuration, whose sign-switched loop on
+        an unnormalised network amplifies a last-bit difference (numba's tanh and sums round differently
+        from numpy's) to 1e-4 rad over 30 s; it runs the numpy kernel, bit-identical to the textbook update."""
+        return "numpy" if self.config.configuration == "paper" else _kernels.BACKEND
 
     def __getstate__(self) -> dict:
         """For copy and pickle: the views into the kernel's state array are rebuilt, not copied."""
@@ -549,7 +555,8 @@ class HybridController(ControllerBase):
     def use_kernel(self, kind: str = "auto") -> HybridController:
         """Choose how update() computes: ``"numba"`` (compiled), ``"numpy"`` (the kernels' numpy reference),
         ``"reference"`` (the textbook form: crba + nonLinearEffects and the terms one by one), or ``"auto"``
-        (the fastest available). All give the same torques to rounding (tests/test_kernels.py). Returns self.
+        (the default: numba's where installed, the numpy kernel for the paper's configuration, see
+        ``_auto_kernel``). All give the same torques to rounding (tests/test_kernels.py). Returns self.
         """
         kinds = ("auto", "numba", "numpy", "reference")
         if kind not in kinds:
@@ -560,7 +567,7 @@ class HybridController(ControllerBase):
             raise OptionalDependencyError('the "numba" kernel needs numba: pip install "hybridctl[fast]"')
         if self._C is None and kind in ("numba", "numpy"):
             raise ParameterError(f"kappa {self.kappa!r} is a general callable: only the reference update applies")
-        self._select(("reference" if self._C is None else _kernels.BACKEND) if kind == "auto" else kind)
+        self._select(("reference" if self._C is None else self._auto_kernel()) if kind == "auto" else kind)
         return self
 
     # -- the paper's configuration ----------------------------------------------------------------------

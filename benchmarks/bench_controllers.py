@@ -3,8 +3,9 @@
 Run by hand (not a test):  python benchmarks/bench_controllers.py [--quick]
 
 Prints, for the two-link arm, UR5 and the Panda (fingers locked):
-* update time per call of CTC and the hybrid controller, next to crba + nonLinearEffects (the
-  Pinocchio work an update must do) and the ratio of the two;
+* update time per call of CTC and the hybrid controller (its compiled kernel, and the textbook
+  reference update), next to crba + nonLinearEffects (the Pinocchio work an update must do) and the
+  ratio of the two;
 * the simulator's real-time factor (simulated s per wall s) with CTC, next to 4 × aba per step;
 * design_hinf solve times for n = 2, 6, 7.
 Timings are best-of-k medians; ratios measured in one run are the meaningful numbers on a shared machine.
@@ -63,6 +64,7 @@ def bench_robot(name, robot, calls):
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         hyb = hc.HybridController(robot)
+        ref = hc.HybridController(robot).use_kernel("reference")
 
     def run_ctrl(ctrl):
         ctrl.reset()
@@ -73,9 +75,10 @@ def bench_robot(name, robot, calls):
     t_aba = best(run_aba, 1) / calls
     t_ctc = best(lambda: run_ctrl(ctc), 1) / calls
     t_hyb = best(lambda: run_ctrl(hyb), 1) / calls
+    t_ref = best(lambda: run_ctrl(ref), 1) / calls
     print(f"{name:10s} n={m.nv}  crba+nle {t_pin * 1e6:7.2f} µs | CTC update {t_ctc * 1e6:7.2f} µs "
-          f"(×{t_ctc / t_pin:4.2f}) | hybrid update {t_hyb * 1e6:7.2f} µs (×{t_hyb / t_pin:4.2f}) | "
-          f"aba {t_aba * 1e6:6.2f} µs")
+          f"(×{t_ctc / t_pin:4.2f}) | hybrid update [{hyb.kernel}] {t_hyb * 1e6:7.2f} µs (×{t_hyb / t_pin:4.2f}), "
+          f"[reference] {t_ref * 1e6:7.2f} µs (×{t_ref / t_pin:4.2f}) | aba {t_aba * 1e6:6.2f} µs")
     return t_pin, t_aba
 
 

@@ -151,7 +151,7 @@ def _controller(exp, task: dict):
     A controller depends on the nominal arm, the experiment's controller parameters, the control period
     and the network seed (:func:`_key`), never on the sample's plant: it is designed (e.g. the LMI (17)
     solved) once, by the campaign's check before it starts (:func:`_preflight`, whose controllers go to
-    every worker) or else by the worker's first run, and deep-copied after, which gives the same
+    the workers with their batches) or else by the worker's first run, and deep-copied after, which gives the same
     controller as a new design, in milliseconds.
     """
     import copy
@@ -227,6 +227,12 @@ def _run_lockstep(tasks: list) -> list:
     return recs
 
 
+def _prototypes_for(batch: list) -> dict:
+    """The controllers designed in this process that ``batch`` runs (see :func:`_controller`)."""
+    names = {t["controller"] for t in batch}
+    return {k: c for k, c in _PROTOTYPES.items() if k[0] in names}
+
+
 def _batches(tasks: list, workers: int) -> list:
     """The tasks in batches, one job each: about four per worker, at most 16 runs, one controller per batch."""
     size = max(1, min(16, math.ceil(len(tasks) / (4 * max(workers, 1)))))
@@ -257,10 +263,8 @@ def rerun(record: dict, *, duration: float, dt: float = 1e-3):
 
 
 # -- backends ---------------------------------------------------------------------------------------------
-def _worker_init(prototypes: dict | None = None) -> None:
-    """In each local worker: ignore SIGINT (Ctrl-C reaches the whole process group; the parent stops the pool);
-    take the controllers the parent designed."""
-    _adopt(prototypes)
+def _worker_init() -> None:
+    """In each local worker: ignore SIGINT (Ctrl-C reaches the whole process group; the parent stops the pool)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT})
 
@@ -292,9 +296,10 @@ def _local(tasks, workers: int):
     # then cannot kill a starting worker); each worker then ignores it, and the parent gets it afterwards.
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init,
-                                   initargs=(dict(_PROTOTYPES),))
-        futures = [pool.submit(run_batch, b) for b in _batches(tasks, workers)]
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
+        # each batch carries the controllers designed here that it runs (not the start-up data of the
+        # workers: a Ctrl-C while a worker starts must not cut that)
+        futures = [pool.submit(run_batch, b, _prototypes_for(b)) for b in _batches(tasks, workers)]
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
     processes = list(getattr(pool, "_processes", {}).values())

@@ -32,6 +32,8 @@ The plant's lean step (:class:`~hybridctl.plants.PinocchioPlant` on arms whose j
 or prismatic) uses :func:`rk4_stage_loops`, :func:`rk4_finish_loops` and :func:`clamp_loops` the same
 way: the RK4 stage arithmetic, the divergence check and the torque clamp in three small calls per
 period, the same operations in the same order as the numpy step, so the two give identical states.
+:data:`BATCH_KERNELS` run each of these row by row over a lockstep batch (:mod:`hybridctl.batch`) in
+one call.
 """
 
 from __future__ import annotations

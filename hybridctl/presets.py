@@ -16,12 +16,17 @@ parameters, a disturbance, and whether torques are clamped to the URDF effort li
 from __future__ import annotations
 
 import dataclasses
+import re
 from collections.abc import Mapping
 from functools import lru_cache
+from pathlib import Path
 
 import numpy as np
 
-from .errors import ModelNotFoundError
+from .errors import ModelNotFoundError, ParameterError
+
+#: The values of ``Preset.disturbance_kind`` (``hybridctl run --disturbance``).
+DISTURBANCES = ("default", "none")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,8 +65,8 @@ class Preset:
     switch:
         Switching function of the hybrid's VSC terms ("sat": boundary layer, default width).
     disturbance_fraction:
-        Amplitude of the decaying disturbance τ_d = ±f·T_j·e^{−t} per joint, T_j the torque the
-        reference needs on the nominal model (:meth:`Preset.torque_scale`).
+        Amplitude of the decaying disturbance τ_d = ±f·N_j·e^{−t} per joint, N_j the torque the
+        reference needs on the nominal model at joint j (:meth:`Preset.disturbance`).
     terms:
         The hybrid controller's compensator terms (see HybridController).
     torque_limits:
@@ -74,6 +79,13 @@ class Preset:
         True for the paper's two-link arm (its own reference, perturbation and disturbance).
     notes:
         Free text: sources and choices.
+    srdf:
+        An SRDF for a URDF-path robot (home posture and, for rotor parameters, armature); "" for none
+        (example-robot-data names find their own).
+    floating_base:
+        ``"error"`` or ``"fix"`` (see :func:`~hybridctl.load_model`).
+    disturbance_kind:
+        ``"default"`` (the decaying τ_d below, or the paper's for two_link) or ``"none"``.
     """
 
     name: str
@@ -90,8 +102,8 @@ class Preset:
     velocity_margin: float = 0.5
     Kp: float = 100.0
     Kv: float = 50.0
-    model_error: float = 0.3
-    switch: str = "sat"
+    model_error: float | None = None
+    switch: str | None = None
     disturbance_fraction: float = 0.05
     terms: tuple[str, ...] = ("nn", "hinf", "vsc")
     torque_limits: bool = True
@@ -99,6 +111,9 @@ class Preset:
     T: float = 10.0
     paper: bool = False
     notes: str = ""
+    srdf: str = ""
+    floating_base: str = "error"
+    disturbance_kind: str = "default"
 
     # -- builders -----------------------------------------------------------------------------------------
     def nominal(self, *, load_geometry: bool = False):
@@ -134,10 +149,15 @@ class Preset:
 
     def home(self, robot=None) -> np.ndarray:
         """The reference's centre: the SRDF posture, moved at least 10 % of the range inside each
-        joint's limits (an angle outside them is first wrapped by 2π), shape (nq,)."""
+        joint's limits (an angle outside them is first wrapped by 2π), shape (nq,).
+
+        Where holding that posture against gravity alone takes more than half a joint's effort limit
+        (Baxter's SRDF posture holds the arm out horizontally: 56 N·m on a 50 N·m shoulder), the
+        configuration of least max_j |G0_j(q)| / limit_j among 256 seeded samples inside the limits is
+        used instead, so that the reference is feasible."""
         robot = robot or self.nominal()
         m = robot.model
-        q = np.array(robot.q_home, dtype=float)
+        q = _feasible_posture(robot, np.array(robot.q_home, dtype=float))
         for jid in range(1, m.njoints):
             j = m.joints[jid]
             if j.nq == 1 and j.nv == 1:
@@ -170,16 +190,26 @@ class Preset:
             om = np.where(amp * om > vmax, vmax / np.maximum(amp, 1e-12), om)
         return amp, om
 
-    def disturbance(self, model=None, *, torque_scale=None):
-        """The default disturbance: τ_d = ±f·T_j·e^{−t} (the paper's form, scaled per joint by the torque scale)."""
+    def disturbance(self, model=None, *, torque_scale=None, reference=None):
+        """The default disturbance: τ_d,j = ±f·N_j·e^{−t} (the paper's form), N_j the torque joint j itself
+        needs along the reference (max |τ_j| by inverse dynamics of the nominal model, not floored: a light
+        wrist gets a disturbance in proportion to its own torque, not 5 % of 2 % of the shoulder's, which on
+        UR10's wrist 3 moved the joint by 0.97 rad L2 under CTC on the exact model); signs alternate by joint.
+        ``torque_scale`` is accepted for compatibility and unused. None with ``disturbance_kind="none"``."""
+        from .controllers.sizing import reference_torque_scale
         from .disturbances import Decaying, paper_two_link
 
+        if self.disturbance_kind not in DISTURBANCES:
+            raise ParameterError(f"disturbance must be one of {DISTURBANCES}, got {self.disturbance_kind!r}")
+        if self.disturbance_kind == "none":
+            return None
         if self.paper:
             return paper_two_link()
         model = model or self.nominal()
         sign = np.where(np.arange(model.nv) % 2 == 0, 1.0, -1.0)
-        scale = self.torque_scale(model) if torque_scale is None else torque_scale
-        return Decaying(self.disturbance_fraction * scale * sign, tau=1.0)
+        ref = self.reference(model) if reference is None else reference
+        need = reference_torque_scale(model, ref, horizon=self.T, floor=False)
+        return Decaying(self.disturbance_fraction * need * sign, tau=1.0)
 
     def torque_scale(self, model=None, *, reference=None) -> np.ndarray:
         """T_j = max over the reference of |τ_j| by inverse dynamics of the nominal model [N·m], (nv,).
@@ -187,16 +217,11 @@ class Preset:
         What the reference needs; the hybrid controller's bounds are sized from it (a priori: it
         uses the nominal model and the reference only, never the perturbed arm).
         """
-        import pinocchio as pin
+        from .controllers.sizing import reference_torque_scale
 
         model = model or self.nominal()
         ref = self.reference(model) if reference is None else reference
-        m, d = model.model, model.create_data()
-        T = np.zeros(model.nv)
-        for t in np.arange(0.0, self.T + 1e-9, 0.05):
-            q, v, a = ref(float(t))
-            T = np.maximum(T, np.abs(pin.rnea(m, d, q, v, a)))
-        return np.maximum(T, 0.02 * float(T.max()))
+        return reference_torque_scale(model, ref, horizon=self.T)
 
     def controller_params(self, torque_scale=None) -> dict:
         """Keywords each controller gets from this preset, ``{name: {...}}`` (see Experiment.controller_params).
@@ -208,7 +233,8 @@ class Preset:
         from .controllers import ABLATIONS, NAMES
 
         gains = {"Kp": self.Kp, "Kv": self.Kv}
-        hybrid = {**gains, "model_error": self.model_error, "switch": self.switch}
+        hybrid = dict(gains)
+        hybrid.update({k: v for k, v in (("model_error", self.model_error), ("switch", self.switch)) if v is not None})
         if not self.paper and torque_scale is not None:
             hybrid["torque_scale"] = torque_scale
         out = {name: dict(gains) for name in NAMES}
@@ -259,25 +285,53 @@ class Preset:
             actual = self.actual(seed, load_geometry=load_geometry, **perturbation)
         return Experiment(
             name=self.name, nominal=nominal, actual=actual, reference=ref,
-            disturbance=self.disturbance(nominal, torque_scale=scale), q0=q0, v0=v0, torque_scale=scale,
+            disturbance=self.disturbance(nominal, reference=ref), q0=q0, v0=v0, torque_scale=scale,
             controller_params=self.controller_params(scale), T=self.T if T is None else T, dt=dt,
             torque_limits=self.torque_limits if torque_limits is None else torque_limits, plant=plant,
             plant_options={k: v for k, v in (("unmodelled", unmodelled), ("substeps", substeps)) if v is not None},
             meta={"preset": self.name, "seed": seed})
 
 
+def _feasible_posture(robot, q: np.ndarray) -> np.ndarray:
+    """``q``, or the sampled configuration of least gravity load where ``q`` needs > 50 % of an effort limit."""
+    import pinocchio as pin
+
+    from .controllers.sizing import sample_configurations
+
+    lim = np.asarray(robot.effort_limit, dtype=float)
+    if not np.any(np.isfinite(lim)):
+        return q
+    m, d = robot.model, robot.model.createData()
+
+    def load(x):
+        with np.errstate(divide="ignore", invalid="ignore"):
+            return float(np.nanmax(np.where(np.isfinite(lim), np.abs(pin.computeGeneralizedGravity(m, d, x)) / lim,
+                                            0.0)))
+
+    if load(q) <= 0.5:
+        return q
+    candidates = sample_configurations(robot, 256, np.random.default_rng(0))
+    best = min(candidates, key=load)
+    return best if load(best) < load(q) else q
+
+
 @lru_cache(maxsize=32)
 def _nominal(preset: Preset, load_geometry: bool):
-    from .models import load_model
+    from .models import build_from_urdf, load_model
 
+    if preset.srdf:
+        path = Path(preset.robot)
+        return build_from_urdf(path, package_dirs=(str(path.parent),), lock_joints=preset.lock_joints,
+                               gravity=preset.gravity, load_geometry=load_geometry,
+                               srdf=f"{preset.srdf}#{_srdf_posture(preset.srdf)}",
+                               floating_base=preset.floating_base)
     return load_model(preset.robot, lock_joints=preset.lock_joints, gravity=preset.gravity,
-                      load_geometry=load_geometry)
+                      load_geometry=load_geometry, floating_base=preset.floating_base)
 
 
 _PRESETS = {
     "two_link": Preset(
         name="two_link", robot="two_link", ee_frame="tool", paper=True, torque_limits=False, gravity=9.8,
-        model_error=1.0, switch="sign",
         notes="The paper's arm (Sect. 4): actual = 2x mass, 1.2x length; its references, tau_d and q0."),
     "ur5": Preset(
         name="ur5", robot="ur5", ee_frame="tool0", rated_payload=5.0,
@@ -299,12 +353,10 @@ _PRESETS = {
         notes="Unitree Z1, gripper locked: rated payload 2 kg (Z1 Air datasheet, conservative)."),
     "kinova": Preset(
         name="kinova", robot="kinova", ee_frame="j2s6s200_link_6", rated_payload=2.6, velocity_margin=0.6,
-        terms=("nn", "hinf"),
         notes="Kinova Jaco 2 (j2s6s200): continuous joints (nq = 9, nv = 6), rated payload 2.6 kg. Its wrist "
               "inertia is strongly coupled (the correlation of M0⁻¹ between joints 4 and 6 is 0.6–0.87 over "
-              "joint 5's range), so Theorem 1's premise sgn(B0ᵀPx) = sgn(BᵀPx) fails and the per-joint "
-              "switching terms push joints 4 and 6 the wrong way (L2 0.19 / 0.29 rad vs CTC's 0.03 / 0.12). "
-              "The preset runs CTC + NN + H∞ without the VSC terms."),
+              "joint 5's range); the designed boundary layer is sized on the coupled M0⁻¹ (period-limited), "
+              "so the switching terms stay on."),
 }
 
 
@@ -329,4 +381,166 @@ class _Registry(Mapping):
 
 presets = _Registry()
 
-__all__ = ["Preset", "presets"]
+
+# -- any robot --------------------------------------------------------------------------------------------
+#: Joint names that belong to a gripper or a hand (``--lock-grippers``), matched case-insensitively.
+GRIPPER_PATTERN = re.compile(r"finger|gripper|hand|thumb|index|middle|ring|pinky|little|palm|knuckle|claw|jaw"
+                             r"|_tip|eef_joint", re.IGNORECASE)
+_MOVABLE = ("revolute", "continuous", "prismatic")
+
+
+def _urdf_facts(robot: str, urdf: str | None = None):
+    """(URDF path, SRDF path or "", joint facts) of an example-robot-data name or a URDF path."""
+    from .models import _read_urdf_facts, _resolve_source
+
+    src = _resolve_source(urdf or robot)
+    return src.urdf, src.srdf.partition("#")[0], _read_urdf_facts(src.urdf).joints
+
+
+#: Names of an SRDF posture to take as home, in order of preference (else the first one).
+POSTURES = ("default", "neutral", "home", "half_sitting", "standing", "ready", "zero")
+
+
+def _srdf_posture(srdf: str) -> str:
+    """The SRDF ``<group_state>`` to use as home (:data:`POSTURES`), "" when there is none."""
+    from lxml import etree
+
+    try:
+        names = [g.get("name") for g in etree.parse(srdf).getroot().iterfind("group_state")]
+    except (etree.XMLSyntaxError, OSError) as exc:
+        raise ModelNotFoundError(f"--srdf {srdf!r} is not a readable SRDF file: {exc}") from None
+    return next((p for p in POSTURES if p in names), names[0] if names else "")
+
+
+def _srdf_group_joints(srdf: str) -> set[str]:
+    """Joints of the SRDF groups whose name looks like a gripper or hand (``<group name="...hand..."``)."""
+    if not srdf or not Path(srdf).is_file():
+        return set()
+    from lxml import etree
+
+    try:
+        root = etree.parse(srdf).getroot()
+    except (etree.XMLSyntaxError, OSError):
+        return set()
+    return {j.get("name") for g in root.iterfind("group") if GRIPPER_PATTERN.search(g.get("name", ""))
+            for j in g.iterfind("joint") if j.get("name")}
+
+
+def gripper_joints(robot: str, *, urdf: str | None = None, srdf: str | None = None) -> tuple[str, ...]:
+    """The movable joints of a gripper or hand: mimic joints and the joints they mimic, names matching
+    :data:`GRIPPER_PATTERN`, the joints of gripper/hand groups of the SRDF, and every movable joint
+    below any of those. ``robot``: an example-robot-data name, or a URDF path (then ``urdf`` is unused)."""
+    path, own_srdf, joints = _urdf_facts(robot, urdf)
+    movable = [j for j in joints if j.type in _MOVABLE]
+    hit = {j.name for j in movable if j.mimic is not None or GRIPPER_PATTERN.search(j.name)}
+    hit |= {j.mimic for j in movable if j.mimic is not None}
+    hit |= _srdf_group_joints(srdf if srdf is not None else own_srdf)
+    below = {j.child for j in joints if j.name in hit}
+    grew = True
+    while grew:  # the subtree under a gripper joint is part of the gripper
+        grew = False
+        for j in joints:
+            if j.parent in below and j.child not in below:
+                below.add(j.child)
+                grew = True
+            if j.parent in below and j.type in _MOVABLE and j.name not in hit:
+                hit.add(j.name)
+                grew = True
+    return tuple(j.name for j in movable if j.name in hit)
+
+
+def arm_chains(robot: str, *, urdf: str | None = None, exclude=()) -> list[tuple[str, ...]]:
+    """Serial chains of movable joints from the root to each leaf, gripper joints and ``exclude`` left out,
+    longest first (ties in URDF order), duplicates and chains contained in another removed."""
+    path, _, joints = _urdf_facts(robot, urdf)
+    skip = set(exclude)
+    by_child = {j.child: j for j in joints}
+    parents = {j.parent for j in joints}
+    chains = []
+    for leaf in [j.child for j in joints if j.child not in parents]:
+        chain, link = [], leaf
+        while link in by_child:
+            j = by_child[link]
+            if j.type in _MOVABLE and j.name not in skip:
+                chain.append(j.name)
+            link = j.parent
+        if chain:
+            chains.append(tuple(reversed(chain)))
+    out: list[tuple[str, ...]] = []
+    for c in sorted(dict.fromkeys(chains), key=len, reverse=True):
+        if not any(set(c) <= set(o) for o in out):
+            out.append(c)
+    return out
+
+
+def generic_preset(robot: str, *, srdf: str | None = None, lock_joints=(), lock_grippers: bool = False,
+                   chain: tuple[str, ...] | None = None, gravity=None, floating_base: str = "error") -> Preset:
+    """A :class:`Preset` for any example-robot-data name or URDF path, derived from the model alone.
+
+    Generic defaults: the joints in ``lock_joints`` (plus, with ``lock_grippers``, :func:`gripper_joints`
+    unless they are every movable joint: a finger or a hand is then the robot itself;
+    with ``chain``, every movable joint not in it) locked at the home posture (SRDF, else neutral); the
+    default perturbation (±20 % link masses, ±5 mm CoM, no payload: the rated payload is unknown); the
+    sum-of-sines reference inside the position and velocity limits; CTC gains 100, 50; the controllers'
+    own default rules (nothing tuned per robot); the decaying disturbance of 5 % of the torque scale; torques
+    clamped to the effort limits. ``ee_frame`` is the last frame of the model.
+    """
+    from .models import load_model
+
+    is_path = Path(str(robot)).suffix.lower() in (".urdf", ".xml") or "/" in str(robot)
+    locked = list(lock_joints)
+    if lock_grippers:
+        grippers = gripper_joints(robot, srdf=srdf)
+        _, _, joints = _urdf_facts(robot)
+        if any(j.type in _MOVABLE and j.name not in grippers for j in joints):  # a hand alone is not locked away
+            locked += [j for j in grippers if j not in locked]
+    if chain is not None:
+        _, _, joints = _urdf_facts(robot)
+        locked += [j.name for j in joints if j.type in _MOVABLE and j.name not in chain and j.name not in locked]
+    name = Path(str(robot)).stem if is_path else str(robot)
+    target = str(Path(str(robot)).resolve()) if is_path else str(robot)
+    preset = Preset(name=name, robot=target, lock_joints=tuple(locked), rated_payload=0.0, gravity=gravity,
+                    srdf=str(Path(srdf).resolve()) if srdf else "", floating_base=floating_base,
+                    notes=f"generic preset derived from {robot}")
+    nominal = preset.nominal() if preset.srdf else load_model(
+        target, lock_joints=preset.lock_joints, gravity=gravity, load_geometry=False, floating_base=floating_base)
+    return dataclasses.replace(preset, ee_frame=nominal.model.frames[len(nominal.model.frames) - 1].name)
+
+
+def _check_known(robot: str) -> None:
+    """ModelNotFoundError for a name that is neither a preset, a file, nor an example-robot-data robot."""
+    from .models import erd_robot_names
+
+    text = str(robot)
+    if Path(text).suffix.lower() in (".urdf", ".xml") or "/" in text or Path(text).exists():
+        return  # a path: load_model reports a missing file itself
+    if text not in erd_robot_names():
+        raise ModelNotFoundError(f"unknown robot {text!r}: valid presets are {sorted(_PRESETS)}, and any "
+                                 f"example-robot-data name: {', '.join(erd_robot_names())}")
+
+
+def preset_for(robot: str, **options) -> Preset:
+    """``hc.presets[robot]`` where a preset exists (``options`` then may only change gravity, the
+    disturbance and the locked joints), else :func:`generic_preset` (``robot``: any example-robot-data name
+    or a URDF path)."""
+    disturbance = options.pop("disturbance", None)
+    if robot in _PRESETS and not any(options.get(k) for k in ("srdf", "chain", "floating_base")):
+        p = _PRESETS[robot]
+        extra = list(options.get("lock_joints", ()))
+        if options.get("lock_grippers"):
+            extra += gripper_joints(p.robot) if p.robot != "two_link" else []
+        locked = tuple(dict.fromkeys([*p.lock_joints, *extra]))
+        changes = {} if locked == p.lock_joints else {"lock_joints": locked}
+        if options.get("gravity") is not None:
+            changes["gravity"] = options["gravity"]
+    else:
+        _check_known(robot)
+        options = {k: v for k, v in options.items() if v is not None}
+        p = generic_preset(robot, **options)
+        changes = {}
+    if disturbance is not None:
+        changes["disturbance_kind"] = disturbance
+    return dataclasses.replace(p, **changes) if changes else p
+
+__all__ = ["Preset", "presets", "generic_preset", "preset_for", "gripper_joints", "arm_chains", "GRIPPER_PATTERN",
+           "DISTURBANCES"]

@@ -40,6 +40,7 @@ from .plants import MeasurementModel, MujocoPlant, PinocchioPlant
 from .presets import presets  # the registry; shadows the submodule name on purpose
 from .protocol import Controller, ControllerBase, ControllerFactory, Plant
 from .results import SimResult
+from .batch import simulate_batch
 from .simulate import simulate
 
 __all__ = [
@@ -60,6 +61,7 @@ __all__ = [
     "MujocoPlant",
     "MeasurementModel",
     "simulate",
+    "simulate_batch",
     "SimResult",
     "design_hinf",
     "HinfDesign",

@@ -22,6 +22,7 @@ from . import (
     trajectories,
 )
 from ._version import __version__
+from .batch import simulate_batch
 from .certify import Certificate, Spread, certify
 from .controllers import (  # the old top-level names of these modules
     ComputedTorque,
@@ -40,7 +41,6 @@ from .plants import MeasurementModel, MujocoPlant, PinocchioPlant
 from .presets import presets  # the registry; shadows the submodule name on purpose
 from .protocol import Controller, ControllerBase, ControllerFactory, Plant
 from .results import SimResult
-from .batch import simulate_batch
 from .simulate import simulate
 
 __all__ = [

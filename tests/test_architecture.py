@@ -16,7 +16,7 @@ PKG = Path(__file__).resolve().parent.parent / "hybridctl"
 CORE = ("hybridctl._validate", "hybridctl._version", "hybridctl.errors", "hybridctl.protocol", "hybridctl.models",
         "hybridctl.perturb", "hybridctl.trajectories", "hybridctl.disturbances", "hybridctl.controllers",
         "hybridctl.design", "hybridctl.plants", "hybridctl.simulate", "hybridctl.results", "hybridctl.metrics",
-        "hybridctl.experiment")
+        "hybridctl.experiment", "hybridctl.batch", "hybridctl.certify")
 UPPER = ("hybridctl.viz", "hybridctl.plots", "hybridctl.cli", "hybridctl.campaign", "hybridctl.reproduce",
          "hybridctl.runner")
 #: Deprecation shims re-export their new home and are not part of the architecture.

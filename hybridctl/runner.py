@@ -112,7 +112,7 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
         seed: int = 0, out=None, dt: float = 1e-3, torque_limits: bool | None = None, viz=False,
         plant: str = "pinocchio", unmodelled=None, substeps: int | None = None, srdf: str | None = None,
         lock=(), lock_grippers: bool = False, gravity=None, disturbance: str | None = None,
-        floating_base: str | None = None, log=print):
+        floating_base: str | None = None, params=None, log=print):
     """Run one simulation; returns (SimResult, summary dict). Writes into ``out`` when given.
 
     ``robot``: a preset name or any example-robot-data name (a generic preset is derived from the
@@ -120,15 +120,20 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     (home posture, armature). ``lock``: joints to lock (names, or one comma-separated string);
     ``lock_grippers``: also lock :func:`~hybridctl.presets.gripper_joints`; ``gravity`` [m/s²];
     ``disturbance``: ``"default"`` or ``"none"``; ``floating_base``: ``"fix"`` bolts a floating base.
+    ``params``: keyword overrides of the controller, a dict or the path of a JSON file holding one (e.g.
+    ``params/<controller>.json`` of ``hybridctl tune``), on top of the preset's (a ``"seed"`` in it wins).
 
     ``plant`` names the simulator (:data:`hybridctl.plants.REGISTRY`), ``unmodelled`` the joint damping,
     armature and friction only the plant has (a dict or ``"damping=0.5,friction=1.0"``), ``substeps`` its
     integration steps per control period.
     """
+    from .controllers import load_params
     from .plots import plot_tracking
     from .trajectories import check_limits
 
     seed_value(seed)
+    overrides = load_params(params)  # before simulating: a bad file is reported first
+    net_seed = overrides.pop("seed", seed)
     if out is not None:
         check_output_folder(out)  # before simulating: nothing is written for a bad --out
     preset = _preset(robot, urdf, srdf=srdf, lock=lock, lock_grippers=lock_grippers, gravity=gravity,
@@ -143,7 +148,7 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
                             torque_limits=torque_limits, plant=plant, unmodelled=unmodelled, substeps=substeps)
     if not preset.paper:
         check_limits(exp.reference, nominal, exp.T)  # before simulating: which joint, when
-    ctrl = exp.controller(controller, seed=seed)
+    ctrl = exp.controller(controller, seed=net_seed, **overrides)
     live = None
     if viz:  # True, or a dict of viewer options {port, open, speed}; the dict receives "live"
         from .viz import LiveViz, Viewer
@@ -159,6 +164,7 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     wall = time.perf_counter() - t0
     summary = r.summary()
     summary.update({"robot": preset.name, "controller": controller, "seed": seed, "duration": exp.T, "plant": plant,
+                    "params": overrides or None,
                     "nominal_urdf": str(nominal.urdf_path), "actual_urdf": str(exp.actual.urdf_path),
                     "wall_time": wall, "effort_limit": [None if not np.isfinite(x) else float(x)
                                                         for x in nominal.effort_limit]})

@@ -273,4 +273,11 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, KD=None, Gamma=
 #: The keywords that set what Kp, Kv would otherwise set (a preset's CTC gains are not passed with them).
 make.gain_keywords = ("Lambda", "KD")
 
-__all__ = ["SlotineLi", "slotine_li_regressor", "dynamic_parameters", "make", "default_factors", "GAMMA"]
+
+#: The terms of its own that ``hybridctl tune`` searches: ``{keyword: (low, high, "log" | "linear")}``
+#: (the default Γ lies inside; on the two-link arm Γ of a few units already overshoots at 1 ms, see the
+#: class docstring, but a heavier arm takes far more).
+SEARCH_SPACE = {"Gamma": (1e-4, 1000.0, "log")}
+
+__all__ = ["SlotineLi", "slotine_li_regressor", "dynamic_parameters", "make", "default_factors", "GAMMA",
+           "SEARCH_SPACE"]

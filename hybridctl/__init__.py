@@ -22,6 +22,7 @@ from . import (
     trajectories,
 )
 from ._version import __version__
+from .batch import simulate_batch
 from .certify import Certificate, Spread, certify
 from .controllers import (  # the old top-level names of these modules
     ComputedTorque,
@@ -60,6 +61,7 @@ __all__ = [
     "MujocoPlant",
     "MeasurementModel",
     "simulate",
+    "simulate_batch",
     "SimResult",
     "design_hinf",
     "HinfDesign",

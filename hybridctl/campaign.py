@@ -52,61 +52,192 @@ except ImportError:  # pragma: no cover - Windows: no folder lock
 FORMAT = "hybridctl-campaign-1"
 
 
-def run_one(task: dict) -> dict:
-    """Run one (sample, controller) case; returns its JSON record (never raises for a bad run)."""
-    import warnings
-
+def _base(task: dict):
+    """(scenario, preset, the record's identity) of a task."""
     from . import scenarios as sc
     from .presets import presets
 
-    t0 = time.perf_counter()
     scen = sc.get(task["scenario"])
-    p = presets[scen.preset]
     s = task["sample"]
-    rec = {"sample": s["index"], "controller": task["controller"], "scenario": scen.name, "params": s}
-    try:
-        nominal = p.nominal()
-        kw = {"mass_spread": s["mass_spread"], "com_spread": s["com_spread"], "seed": s["perturb_seed"]}
-        if s["payload"] > 0:
-            kw.update(payload=s["payload"], payload_frame=p.ee_frame)
-        if s["mass_scale"] != 1.0:
-            kw["mass_scale"] = s["mass_scale"]
-        if s["length_scale"] != 1.0:
-            kw["length_scale"] = s["length_scale"]
-        if s["mass_spread"] == 0 and s["com_spread"] == 0:
-            kw.pop("seed")
-        from .perturb import perturb
+    return scen, presets[scen.preset], {"sample": s["index"], "controller": task["controller"], "scenario": scen.name,
+                                        "params": s}
 
-        actual = perturb(nominal, load_geometry=False, **kw)
-        exp = _experiment(p, scen, actual, s, task)
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            ctrl = exp.controller(task["controller"], seed=task.get("net_seed", 0))
-        r = exp.run(ctrl, on_divergence="return", progress=False, max_velocity=task.get("max_velocity", 1e3),
-                    meta={"sample": s["index"]})
-        dt = task["dt"]
-        sat = r.saturation["count"]
-        rec.update({
-            "status": "diverged" if r.diverged else "ok",
-            "diverged": bool(r.diverged),
-            "divergence_time": r.divergence["time"] if r.diverged else None,
-            "divergence_joint": r.divergence["joint"] if r.diverged else None,
-            "L2": r.l2().tolist(),
-            "max_abs_error": float(np.max(np.abs(r.e))),
-            "rms_torque": float(np.sqrt(np.mean(r.tau**2))) if len(r.tau) else 0.0,
-            "chattering": float(np.mean(np.abs(np.diff(r.tau, axis=0))) / dt) if len(r.tau) > 1 else 0.0,
-            "saturated_fraction": float(np.mean(np.any(np.abs(r.tau_cmd) > r.saturation["limits"], axis=1)))
-            if len(r.tau) else 0.0,
-            "saturated": bool(sat.sum() > 0),
-            "actual_urdf": str(actual.urdf_path),
-        })
-    except HybridCtlError as exc:
+
+def _prepare(task: dict, scen, p):
+    """The sample's actual arm and its experiment."""
+    from .perturb import perturb
+
+    s = task["sample"]
+    kw = {"mass_spread": s["mass_spread"], "com_spread": s["com_spread"], "seed": s["perturb_seed"]}
+    if s["payload"] > 0:
+        kw.update(payload=s["payload"], payload_frame=p.ee_frame)
+    if s["mass_scale"] != 1.0:
+        kw["mass_scale"] = s["mass_scale"]
+    if s["length_scale"] != 1.0:
+        kw["length_scale"] = s["length_scale"]
+    if s["mass_spread"] == 0 and s["com_spread"] == 0:
+        kw.pop("seed")
+    actual = perturb(p.nominal(), load_geometry=False, **kw)
+    return actual, _experiment(p, scen, actual, s, task)
+
+
+def _record(rec: dict, r, dt: float, actual) -> dict:
+    """The outcome of a run into its record."""
+    sat = r.saturation["count"]
+    rec.update({
+        "status": "diverged" if r.diverged else "ok",
+        "diverged": bool(r.diverged),
+        "divergence_time": r.divergence["time"] if r.diverged else None,
+        "divergence_joint": r.divergence["joint"] if r.diverged else None,
+        "L2": r.l2().tolist(),
+        "max_abs_error": float(np.max(np.abs(r.e))),
+        "rms_torque": float(np.sqrt(np.mean(r.tau**2))) if len(r.tau) else 0.0,
+        "chattering": float(np.mean(np.abs(np.diff(r.tau, axis=0))) / dt) if len(r.tau) > 1 else 0.0,
+        "saturated_fraction": float(np.mean(np.any(np.abs(r.tau_cmd) > r.saturation["limits"], axis=1)))
+        if len(r.tau) else 0.0,
+        "saturated": bool(sat.sum() > 0),
+        "actual_urdf": str(actual.urdf_path),
+    })
+    return rec
+
+
+def _error(rec: dict, exc: Exception) -> dict:
+    if isinstance(exc, HybridCtlError):
         rec.update({"status": "error", "error": f"{type(exc).__name__}: {exc}", "diverged": False})
-    except Exception as exc:  # noqa: BLE001 - one odd sample must not end a night-long campaign; it is recorded
+    else:  # one odd sample must not end a night-long campaign; it is recorded
         rec.update({"status": "error", "error": f"internal {type(exc).__name__}: {exc} (please report)",
                     "diverged": False})
+    return rec
+
+
+def run_one(task: dict) -> dict:
+    """Run one (sample, controller) case; returns its JSON record (never raises for a bad run)."""
+    t0 = time.perf_counter()
+    scen, p, rec = _base(task)
+    try:
+        actual, exp = _prepare(task, scen, p)
+        ctrl = _controller(exp, task)
+        r = exp.run(ctrl, on_divergence="return", progress=False, max_velocity=task.get("max_velocity", 1e3),
+                    meta={"sample": task["sample"]["index"]})
+        _record(rec, r, task["dt"], actual)
+    except Exception as exc:  # noqa: BLE001 - recorded (see _error)
+        _error(rec, exc)
     rec["wall_time"] = time.perf_counter() - t0
     return rec
+
+
+#: Controllers built in this process, by what they depend on (see :func:`_controller`); a few at most.
+_PROTOTYPES: dict = {}
+_PROTOTYPES_MAX = 8
+
+
+def _key(exp, name: str, net_seed, dt: float) -> tuple:
+    """What a controller of ``exp`` depends on: its name, network seed, control period, the nominal arm and the
+    experiment's parameters for it (never the sample's plant, nor the scenario otherwise)."""
+    return (name, net_seed, float(dt), exp.nominal.name, str(exp.nominal.urdf_path),
+            repr(exp.controller_params.get(name)))
+
+
+def _remember(key: tuple, controller) -> None:
+    if key not in _PROTOTYPES:
+        if len(_PROTOTYPES) >= _PROTOTYPES_MAX:  # memory stays flat over campaigns in one process
+            _PROTOTYPES.pop(next(iter(_PROTOTYPES)))
+        _PROTOTYPES[key] = controller
+
+
+def _controller(exp, task: dict):
+    """A fresh copy of this task's controller, designed once per campaign.
+
+    A controller depends on the nominal arm, the experiment's controller parameters, the control period
+    and the network seed (:func:`_key`), never on the sample's plant: it is designed (e.g. the LMI (17)
+    solved) once, by the campaign's check before it starts (:func:`_preflight`, whose controllers go to
+    the workers with their batches) or else by the worker's first run, and deep-copied after, which gives the same
+    controller as a new design, in milliseconds.
+    """
+    import copy
+    import warnings
+
+    key = _key(exp, task["controller"], task.get("net_seed", 0), task["dt"])
+    proto = _PROTOTYPES.get(key)
+    if proto is None:
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            proto = exp.controller(task["controller"], seed=task.get("net_seed", 0))
+        _remember(key, proto)
+    return copy.deepcopy(proto)
+
+
+def _adopt(prototypes: dict | None) -> None:
+    """Controllers designed by the parent process (a worker starts with them)."""
+    for key, ctrl in (prototypes or {}).items():
+        _remember(key, ctrl)
+
+
+def run_batch(tasks: list, prototypes: dict | None = None) -> list:
+    """The records of a batch of tasks (one job of a worker), in order: the runs that share a controller,
+    horizon and plant kind in lockstep (:func:`hybridctl.batch.simulate_batch`, records identical to
+    :func:`run_one`'s), the others one by one. ``prototypes``: controllers already designed (:func:`_key`)."""
+    _adopt(prototypes)
+    groups: dict = {}
+    for j, t in enumerate(tasks):
+        key = (t["scenario"], t["controller"], t.get("net_seed", 0), t["duration"], t["dt"], t.get("plant"),
+               t.get("max_velocity", 1e3))
+        groups.setdefault(key, []).append(j)
+    out: list = [None] * len(tasks)
+    for idx in groups.values():
+        recs = _run_lockstep([tasks[j] for j in idx]) if len(idx) > 1 else [run_one(tasks[idx[0]])]
+        for j, rec in zip(idx, recs):
+            out[j] = rec
+    return out
+
+
+def _run_lockstep(tasks: list) -> list:
+    """Tasks that differ only by their sample, as one batch; any setup failure falls back to run_one."""
+    from .batch import simulate_batch
+
+    t0 = time.perf_counter()
+    bases = [_base(t) for t in tasks]
+    recs = [b[2] for b in bases]
+    ready = []
+    for j, (t, (scen, p, rec)) in enumerate(zip(tasks, bases)):
+        try:
+            ready.append((j, *_prepare(t, scen, p)))
+        except Exception as exc:  # noqa: BLE001 - recorded, as run_one does
+            _error(rec, exc)
+    if ready:
+        first = tasks[ready[0][0]]
+        exp0 = ready[0][2]
+        try:
+            proto = _controller(exp0, first)
+            plants_ = [exp.make_plant(max_velocity=first.get("max_velocity", 1e3)) for _, _, exp in ready]
+            results = simulate_batch(
+                plants_, proto, exp0.reference, exp0.T, q0=exp0.q0, v0=exp0.v0, disturbance=exp0.disturbance,
+                dt=exp0.dt, measure=[exp.measure for _, _, exp in ready], on_divergence="return", on_error="return",
+                progress=False, meta=[{**exp.meta, "sample": tasks[j]["sample"]["index"]} for j, _, exp in ready])
+        except Exception:  # noqa: BLE001 - e.g. a plant kind that cannot be batched: the runs one by one
+            return [run_one(t) for t in tasks]
+        for (j, actual, _), r in zip(ready, results):
+            if isinstance(r, Exception):
+                _error(recs[j], r)
+            else:
+                _record(recs[j], r, tasks[j]["dt"], actual)
+    share = (time.perf_counter() - t0) / len(tasks)
+    for rec in recs:
+        rec["wall_time"] = share
+    return recs
+
+
+def _prototypes_for(batch: list) -> dict:
+    """The controllers designed in this process that ``batch`` runs (see :func:`_controller`)."""
+    names = {t["controller"] for t in batch}
+    return {k: c for k, c in _PROTOTYPES.items() if k[0] in names}
+
+
+def _batches(tasks: list, workers: int) -> list:
+    """The tasks in batches, one job each: about four per worker, at most 16 runs, one controller per batch."""
+    size = max(1, min(16, math.ceil(len(tasks) / (4 * max(workers, 1)))))
+    ordered = sorted(tasks, key=lambda t: (t["controller"], t["sample"]["index"]))
+    return [ordered[i:i + size] for i in range(0, len(ordered), size)]
 
 
 def _experiment(preset, scen, actual, sample: dict, task: dict):
@@ -154,8 +285,8 @@ def _stop_pool(pool, processes) -> None:
 
 def _local(tasks, workers: int):
     if workers <= 1:
-        for t in tasks:
-            yield run_one(t)
+        for b in _batches(tasks, 1):
+            yield from run_batch(b)
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
@@ -166,7 +297,9 @@ def _local(tasks, workers: int):
     old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
     try:
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
-        futures = [pool.submit(run_one, t) for t in tasks]
+        # each batch carries the controllers designed here that it runs (not the start-up data of the
+        # workers: a Ctrl-C while a worker starts must not cut that)
+        futures = [pool.submit(run_batch, b, _prototypes_for(b)) for b in _batches(tasks, workers)]
     finally:
         signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
     processes = list(getattr(pool, "_processes", {}).values())
@@ -174,7 +307,7 @@ def _local(tasks, workers: int):
     try:
         for f in as_completed(futures):
             try:
-                yield f.result()
+                yield from f.result()
             except BrokenProcessPool as exc:
                 raise CampaignError("a worker process died (killed by the system, out of memory?); the finished "
                                     "runs are kept: continue with --resume") from exc
@@ -225,12 +358,13 @@ def _ray(tasks, address: str | None, workers: int):
                                 f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''}") from None
     pending = []
     try:
-        remote = ray.remote(num_cpus=1)(run_one)
-        pending = [remote.remote(t) for t in tasks]
+        remote = ray.remote(num_cpus=1)(run_batch)
+        protos = ray.put(dict(_PROTOTYPES))  # the controllers designed here, sent once
+        pending = [remote.remote(b, protos) for b in _batches(tasks, workers)]
         while pending:
             done, pending = ray.wait(pending, num_returns=1)
             for ref in done:
-                yield ray.get(ref)
+                yield from ray.get(ref)
     finally:
         for ref in pending:  # Ctrl-C or an error: do not leave tasks running on the cluster
             try:
@@ -478,7 +612,8 @@ def _preflight(robot: str, controller: str, dt: float) -> None:
     exp = preset.experiment(actual=preset.nominal(), T=dt, dt=dt)  # the nominal as plant: writes nothing
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
-        exp.controller(controller)
+        ctrl = exp.controller(controller)
+    _remember(_key(exp, controller, 0, dt), ctrl)  # designed once: the workers get it (see _controller)
 
 
 def _validate(robot, scenario, controllers, samples, duration, seed, backend, workers, address, dt, plant=None):

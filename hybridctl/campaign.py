@@ -409,9 +409,9 @@ class _FolderLock:
             holder = os.read(fd, 200).decode(errors="replace").strip() or "a process that just started"
             os.close(fd)
             raise CampaignError(
-                f"{str(self.out)!r} is in use by another hybridctl sweep ({holder}): two writers would record "
-                f"runs twice. Wait for it to end, or stop it (kill -INT <PID>). If that process no longer runs "
-                f"(a stale lock, e.g. on a network file system), delete {str(self.path)!r} and try again"
+                f"{str(self.out)!r} is in use by another hybridctl process (sweep or tune: {holder}): two writers "
+                f"would record runs twice. Wait for it to end, or stop it (kill -INT <PID>). If that process no "
+                f"longer runs (a stale lock, e.g. on a network file system), delete {str(self.path)!r} and try again"
             ) from None
 
     def check_free(self) -> None:

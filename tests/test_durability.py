@@ -224,7 +224,7 @@ def test_second_writer_is_refused_with_the_pid(tmp_path, reference):
     _, err1 = first.communicate(timeout=300)
     assert first.returncode == 0, err1
     assert second.returncode == 2, err2
-    assert f"PID {first.pid}" in err2 and "in use by another hybridctl sweep" in err2 and ".lock" in err2, \
+    assert f"PID {first.pid}" in err2 and "in use by another hybridctl process" in err2 and ".lock" in err2, \
         (err2, held)
     _check_complete(out, reference)
 

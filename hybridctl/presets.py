@@ -23,7 +23,15 @@ from pathlib import Path
 
 import numpy as np
 
+from .controllers import ABLATIONS, NAMES, make
+from .controllers.sizing import reference_torque_scale, sample_configurations
+from .disturbances import Decaying
+from .disturbances import paper_two_link as paper_disturbance
 from .errors import ModelNotFoundError, ParameterError
+from .experiment import Experiment, controller_keywords
+from .models import _read_urdf_facts, _resolve_source, build_from_urdf, erd_robot_names, load_model
+from .perturb import perturb
+from .trajectories import paper_two_link, sum_of_sines
 
 #: The values of ``Preset.disturbance_kind`` (``hybridctl run --disturbance``).
 DISTURBANCES = ("default", "none")
@@ -130,16 +138,12 @@ class Preset:
 
     def actual(self, seed: int = 0, *, load_geometry: bool = False, **overrides):
         """The default perturbed "actual" arm (seeded)."""
-        from .perturb import perturb
-
         kw = self.perturbation(seed)
         kw.update(overrides)
         return perturb(self.nominal(load_geometry=load_geometry), load_geometry=load_geometry, **kw)
 
     def reference(self, model=None):
         """The default reference trajectory (inside position and velocity limits with margin)."""
-        from .trajectories import paper_two_link, sum_of_sines
-
         if self.paper:
             return paper_two_link()
         model = model or self.nominal()
@@ -196,15 +200,12 @@ class Preset:
         wrist gets a disturbance in proportion to its own torque, not 5 % of 2 % of the shoulder's, which on
         UR10's wrist 3 moved the joint by 0.97 rad L2 under CTC on the exact model); signs alternate by joint.
         ``torque_scale`` is accepted for compatibility and unused. None with ``disturbance_kind="none"``."""
-        from .controllers.sizing import reference_torque_scale
-        from .disturbances import Decaying, paper_two_link
-
         if self.disturbance_kind not in DISTURBANCES:
             raise ParameterError(f"disturbance must be one of {DISTURBANCES}, got {self.disturbance_kind!r}")
         if self.disturbance_kind == "none":
             return None
         if self.paper:
-            return paper_two_link()
+            return paper_disturbance()
         model = model or self.nominal()
         sign = np.where(np.arange(model.nv) % 2 == 0, 1.0, -1.0)
         ref = self.reference(model) if reference is None else reference
@@ -217,8 +218,6 @@ class Preset:
         What the reference needs; the hybrid controller's bounds are sized from it (a priori: it
         uses the nominal model and the reference only, never the perturbed arm).
         """
-        from .controllers.sizing import reference_torque_scale
-
         model = model or self.nominal()
         ref = self.reference(model) if reference is None else reference
         return reference_torque_scale(model, ref, horizon=self.T)
@@ -230,8 +229,6 @@ class Preset:
         its ablations also get the model error, switching function and torque scale, and the hybrid the
         preset's terms (an ablation's terms are its definition).
         """
-        from .controllers import ABLATIONS, NAMES
-
         gains = {"Kp": self.Kp, "Kv": self.Kv}
         hybrid = dict(gains)
         hybrid.update({k: v for k, v in (("model_error", self.model_error), ("switch", self.switch)) if v is not None})
@@ -249,9 +246,6 @@ class Preset:
 
         For more than one controller, build the :meth:`experiment` once and use its ``controller``.
         """
-        from .controllers import make
-        from .experiment import controller_keywords
-
         model = model or self.nominal()
         params = self.controller_params(None if self.paper else self.torque_scale(model))
         return make(name, model, seed=seed, **controller_keywords(name, params, overrides))
@@ -275,8 +269,6 @@ class Preset:
         only the plant has (see :func:`hybridctl.plants.unmodelled_spec`), ``substeps`` its integration
         steps per control period (default: the plant's).
         """
-        from .experiment import Experiment
-
         nominal = self.nominal(load_geometry=load_geometry)
         ref = self.reference(nominal)
         scale = None if self.paper else self.torque_scale(nominal, reference=ref)
@@ -295,8 +287,6 @@ class Preset:
 def _feasible_posture(robot, q: np.ndarray) -> np.ndarray:
     """``q``, or the sampled configuration of least gravity load where ``q`` needs > 50 % of an effort limit."""
     import pinocchio as pin
-
-    from .controllers.sizing import sample_configurations
 
     lim = np.asarray(robot.effort_limit, dtype=float)
     if not np.any(np.isfinite(lim)):
@@ -317,8 +307,6 @@ def _feasible_posture(robot, q: np.ndarray) -> np.ndarray:
 
 @lru_cache(maxsize=32)
 def _nominal(preset: Preset, load_geometry: bool):
-    from .models import build_from_urdf, load_model
-
     if preset.srdf:
         path = Path(preset.robot)
         return build_from_urdf(path, package_dirs=(str(path.parent),), lock_joints=preset.lock_joints,
@@ -391,8 +379,6 @@ _MOVABLE = ("revolute", "continuous", "prismatic")
 
 def _urdf_facts(robot: str, urdf: str | None = None):
     """(URDF path, SRDF path or "", joint facts) of an example-robot-data name or a URDF path."""
-    from .models import _read_urdf_facts, _resolve_source
-
     src = _resolve_source(urdf or robot)
     return src.urdf, src.srdf.partition("#")[0], _read_urdf_facts(src.urdf).joints
 
@@ -485,8 +471,6 @@ def generic_preset(robot: str, *, srdf: str | None = None, lock_joints=(), lock_
     own default rules (nothing tuned per robot); the decaying disturbance of 5 % of the torque scale; torques
     clamped to the effort limits. ``ee_frame`` is the last frame of the model.
     """
-    from .models import load_model
-
     is_path = Path(str(robot)).suffix.lower() in (".urdf", ".xml") or "/" in str(robot)
     locked = list(lock_joints)
     if lock_grippers:
@@ -509,8 +493,6 @@ def generic_preset(robot: str, *, srdf: str | None = None, lock_joints=(), lock_
 
 def _check_known(robot: str) -> None:
     """ModelNotFoundError for a name that is neither a preset, a file, nor an example-robot-data robot."""
-    from .models import erd_robot_names
-
     text = str(robot)
     if Path(text).suffix.lower() in (".urdf", ".xml") or "/" in text or Path(text).exists():
         return  # a path: load_model reports a missing file itself

@@ -22,6 +22,7 @@ from .plants import (
     unmodelled_defaults,
     unmodelled_source,
 )
+from .presets import presets
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,8 +80,6 @@ class Scenario:
 
 
 def _default(preset) -> Scenario:
-    from .presets import presets
-
     p = presets[preset]
     if p.paper:
         return Scenario(name=f"{preset}/default", preset=preset, mass_spread=0.2, com_spread=0.0,
@@ -91,8 +90,6 @@ def _default(preset) -> Scenario:
 
 
 def _build() -> dict[str, Scenario]:
-    from .presets import presets
-
     out = {}
     for name in presets:
         base = _default(name)

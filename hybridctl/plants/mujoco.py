@@ -34,7 +34,7 @@ import pinocchio as pin
 from .._validate import count, positive, state_shapes
 from ..errors import OptionalDependencyError, ParameterError, SourceError, URDFError
 from ..models import as_robot_model
-from .pinocchio import torque_limits_of
+from .pinocchio import PlantRecords, torque_limits_of
 from .unmodelled import unmodelled_spec
 
 #: Default lower bound on the principal inertias of MuJoCo bodies [kg·m²] (MuJoCo rejects point masses).
@@ -233,7 +233,7 @@ def _joint_map(robot, mjmodel, mujoco):
     return arr(simple_q), arr(simple_mj), arr(circ_q), arr(circ_mj), arr(v_pin), arr(v_mj)
 
 
-class MujocoPlant:
+class MujocoPlant(PlantRecords):
     """The actual arm stepped by MuJoCo (RK4 at ``dt / substeps``) with a held torque.
 
     Parameters
@@ -368,22 +368,6 @@ class MujocoPlant:
         """True when the state is non-finite or a joint is faster than ``max_velocity``."""
         q, v = self.q, self.v
         return not (np.isfinite(q).all() and np.isfinite(v).all() and np.abs(v).max() <= self.max_velocity)
-
-    def divergence(self) -> dict:
-        """Where the state has gone: the joint that is furthest gone and its velocity."""
-        v = self.v
-        j = int(np.argmax(np.abs(np.nan_to_num(v, nan=np.inf))))
-        return {"joint": self.robot.dof_names[j], "index": j,
-                "velocity": float(v[j]) if np.isfinite(v[j]) else str(v[j])}
-
-    def disturbance_finite(self) -> bool:
-        """Whether the disturbance values of the last step were all finite (for blaming the right source)."""
-        return all(np.all(np.isfinite(x)) for x in self._last_disturbance)
-
-    def saturation(self, periods: int) -> dict:
-        """``count`` (nv,) clamped periods per joint, ``max_excess`` (nv,) [N·m], ``limits``, ``fraction``."""
-        return {"count": self.saturation_count.copy(), "max_excess": self.saturation_excess.copy(),
-                "limits": self.limits, "fraction": self.saturation_count / max(periods, 1)}
 
     def describe(self) -> dict:
         """JSON-serialisable description, recorded in the result's metadata."""

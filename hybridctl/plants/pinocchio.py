@@ -58,7 +58,29 @@ def torque_limits_of(robot: RobotModel, torque_limits=None) -> np.ndarray:
     return lim
 
 
-class PinocchioPlant:
+class PlantRecords:
+    """What every plant reports the same way, from its ``v``, ``robot``, ``_last_disturbance``,
+    ``saturation_count``, ``saturation_excess`` and ``limits``."""
+
+    def divergence(self) -> dict:
+        """Where the state has gone: the joint that is furthest gone and its velocity."""
+        v = self.v
+        mag = np.abs(np.nan_to_num(v, nan=np.inf))
+        j = int(np.argmax(mag))
+        return {"joint": self.robot.dof_names[j], "index": j,
+                "velocity": float(v[j]) if np.isfinite(v[j]) else str(v[j])}
+
+    def disturbance_finite(self) -> bool:
+        """Whether the disturbance values of the last step were all finite (for blaming the right source)."""
+        return all(np.all(np.isfinite(d)) for d in self._last_disturbance)
+
+    def saturation(self, periods: int) -> dict:
+        """``count`` (nv,) clamped periods per joint, ``max_excess`` (nv,) [N·m], ``limits``, ``fraction``."""
+        return {"count": self.saturation_count.copy(), "max_excess": self.saturation_excess.copy(),
+                "limits": self.limits, "fraction": self.saturation_count / max(periods, 1)}
+
+
+class PinocchioPlant(PlantRecords):
     """The actual arm stepped by Pinocchio: RK4 on ``aba`` / ``integrate`` with a held torque.
 
     Parameters
@@ -255,23 +277,6 @@ class PinocchioPlant:
             return checked[2]
         return not (np.isfinite(q).all() and np.isfinite(v).all() and np.abs(v).max() <= self.max_velocity)
 
-    def divergence(self) -> dict:
-        """Where the state has gone: the joint that is furthest gone and its velocity."""
-        v = self.v
-        mag = np.abs(np.nan_to_num(v, nan=np.inf))
-        j = int(np.argmax(mag))
-        return {"joint": self.robot.dof_names[j], "index": j,
-                "velocity": float(v[j]) if np.isfinite(v[j]) else str(v[j])}
-
-    def disturbance_finite(self) -> bool:
-        """Whether the disturbance values of the last step were all finite (for blaming the right source)."""
-        return all(np.all(np.isfinite(d)) for d in self._last_disturbance)
-
-    def saturation(self, periods: int) -> dict:
-        """``count`` (nv,) clamped periods per joint, ``max_excess`` (nv,) [N·m], ``limits``, ``fraction``."""
-        return {"count": self.saturation_count.copy(), "max_excess": self.saturation_excess.copy(),
-                "limits": self.limits, "fraction": self.saturation_count / max(periods, 1)}
-
     def describe(self) -> dict:
         """JSON-serialisable description, recorded in the result's metadata."""
         out = {"plant": self.name, "integrator": self.integrator, "substeps": self.substeps,
@@ -285,4 +290,4 @@ class PinocchioPlant:
         return f"PinocchioPlant({self.robot.name!r}, substeps={self.substeps})"
 
 
-__all__ = ["PinocchioPlant", "torque_limits_of"]
+__all__ = ["PlantRecords", "PinocchioPlant", "torque_limits_of"]

@@ -63,10 +63,28 @@ def _base(task: dict):
                                         "params": s}
 
 
-def _prepare(task: dict, scen, p):
-    """The sample's actual arm and its experiment."""
+#: Perturbed arms built in this process, by preset and perturbation (the controllers of one sample share
+#: theirs: a batch holds a sample's runs of two controllers, see :func:`_batches`); a few dozen at most.
+_ACTUALS: dict = {}
+_ACTUALS_MAX = 32
+
+
+def _actual(p, kw: dict):
+    """``perturb(p.nominal(), **kw)``, built once per process for the same preset and keywords."""
     from .perturb import perturb
 
+    key = (p.name, repr(sorted(kw.items())))
+    actual = _ACTUALS.get(key)
+    if actual is None:
+        actual = perturb(p.nominal(), load_geometry=False, **kw)
+        if len(_ACTUALS) >= _ACTUALS_MAX:  # memory stays flat over a campaign
+            _ACTUALS.pop(next(iter(_ACTUALS)))
+        _ACTUALS[key] = actual
+    return actual
+
+
+def _prepare(task: dict, scen, p):
+    """The sample's actual arm and its experiment."""
     s = task["sample"]
     kw = {"mass_spread": s["mass_spread"], "com_spread": s["com_spread"], "seed": s["perturb_seed"]}
     if s["payload"] > 0:
@@ -77,7 +95,7 @@ def _prepare(task: dict, scen, p):
         kw["length_scale"] = s["length_scale"]
     if s["mass_spread"] == 0 and s["com_spread"] == 0:
         kw.pop("seed")
-    actual = perturb(p.nominal(), load_geometry=False, **kw)
+    actual = _actual(p, kw)
     return actual, _experiment(p, scen, actual, s, task)
 
 
@@ -234,19 +252,51 @@ def _prototypes_for(batch: list) -> dict:
 
 
 def _batches(tasks: list, workers: int) -> list:
-    """The tasks in batches, one job each: about four per worker, at most 16 runs, one controller per batch."""
+    """The tasks in batches, one job each: about four per worker, at most 16 runs, at most two controllers per
+    batch, each sample's runs of a pair of controllers in the same batch (they share its perturbed arm:
+    :func:`_actual`), which :func:`run_batch` runs as one lockstep per controller."""
     size = max(1, min(16, math.ceil(len(tasks) / (4 * max(workers, 1)))))
-    ordered = sorted(tasks, key=lambda t: (t["controller"], t["sample"]["index"]))
-    return [ordered[i:i + size] for i in range(0, len(ordered), size)]
+    names = sorted({t["controller"] for t in tasks})
+    pair = {c: i // 2 for i, c in enumerate(names)}  # controllers two by two
+    per = max(1, size // 2) if len(names) > 1 else size  # samples per batch
+    out = []
+    for j in sorted(set(pair.values())):
+        ordered = sorted((t for t in tasks if pair[t["controller"]] == j),
+                         key=lambda t: (t["sample"]["index"], t["controller"]))
+        samples = sorted({t["sample"]["index"] for t in ordered})
+        for k in range(0, len(samples), per):
+            chunk = set(samples[k:k + per])
+            out.append([t for t in ordered if t["sample"]["index"] in chunk])
+    return out
+
+
+#: The preset's experiments built in this process, by what they depend on besides the plant (the
+#: reference, torque scale, disturbance and initial state come from the nominal arm); a few at most.
+_EXPERIMENTS: dict = {}
+_EXPERIMENTS_MAX = 8
+
+
+def _base_experiment(preset, scen, actual, task: dict):
+    """``preset.experiment(actual=actual, ...)`` for this task's horizon, period and plant, built once per
+    process: only its ``actual`` depends on the sample (the caller replaces it)."""
+    plant = task.get("plant") or scen.plant
+    key = (preset.name, float(task["duration"]), float(task["dt"]), scen.torque_limits, plant,
+           repr(scen.unmodelled), scen.substeps)
+    exp = _EXPERIMENTS.get(key)
+    if exp is None:
+        exp = preset.experiment(actual=actual, T=task["duration"], dt=task["dt"], torque_limits=scen.torque_limits,
+                                plant=plant, unmodelled=scen.unmodelled, substeps=scen.substeps)
+        if len(_EXPERIMENTS) >= _EXPERIMENTS_MAX:
+            _EXPERIMENTS.pop(next(iter(_EXPERIMENTS)))
+        _EXPERIMENTS[key] = exp
+    return exp
 
 
 def _experiment(preset, scen, actual, sample: dict, task: dict):
     """The preset's experiment on this sample's plant, with the scenario's disturbance scale and sensors."""
     from .plants import MeasurementModel
 
-    exp = preset.experiment(actual=actual, T=task["duration"], dt=task["dt"], torque_limits=scen.torque_limits,
-                            plant=task.get("plant") or scen.plant, unmodelled=scen.unmodelled,
-                            substeps=scen.substeps)
+    exp = _base_experiment(preset, scen, actual, task).replace(actual=actual)
     changes = {}
     if scen.disturbance_scale != 1.0:
         changes["disturbance"] = lambda t, d=exp.disturbance, k=scen.disturbance_scale: k * d(t)

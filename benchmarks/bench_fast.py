@@ -31,7 +31,8 @@ import warnings
 
 import pinocchio as pin
 
-import hybridctl as hc
+sys.path.insert(0, os.path.dirname(os.path.dirname(os.path.abspath(__file__))))  # this checkout's hybridctl
+import hybridctl as hc  # noqa: E402
 
 PANDA_LOCK = ["panda_finger_joint1", "panda_finger_joint2"]
 

@@ -14,6 +14,11 @@ failed when one does.
 Signals are sampled at the control instants t_k = k dt, k = 0..N (states,
 references, errors: N + 1 samples) and over the N periods (torques and their
 parts: N samples, the value held on [t_k, t_k+1)).
+
+A reference or disturbance with a vectorised form (``table(ts)``: :class:`~hybridctl.trajectories.SumOfSines`,
+:class:`~hybridctl.disturbances.Decaying`, ...) is evaluated over the run's time grid at once instead of
+period by period (:func:`~hybridctl.trajectories.tabulate`, :class:`~hybridctl.disturbances.Tabulated`):
+the same values, bit for bit (checked), at a fraction of the calls' cost.
 """
 
 from __future__ import annotations
@@ -32,7 +37,7 @@ from .models import RobotModel, check_same_joints
 from .plants import PinocchioPlant
 from .protocol import Plant
 from .results import FORMAT, SimResult
-from .trajectories import evaluate
+from .trajectories import evaluate, tabulate
 
 
 def _progress(total_steps: int, progress):
@@ -180,6 +185,23 @@ def _reference(reference, t: float, nq: int, nv: int):
     return qd, vd, ad
 
 
+def _reference_table(reference, log) -> bool:
+    """Fill the log's q_d, v_d, a_d over the whole time grid at once where the reference has a vectorised
+    form giving exactly its calls' values (:func:`hybridctl.trajectories.tabulate`); False (nothing
+    written) where it has none, and the run calls it period by period."""
+    nq, nv = log.q_d.shape[1], log.v_d.shape[1]
+    for a in range(0, len(log.t), _TABLE_BLOCK):  # in blocks: the temporaries stay small on long runs
+        b = min(a + _TABLE_BLOCK, len(log.t))
+        table = tabulate(reference, log.t[a:b], nq, nv)
+        if table is None:  # the rows written so far are overwritten by the per-period calls
+            return False
+        log.q_d[a:b], log.v_d[a:b], log.a_d[a:b] = table
+    return True
+
+
+_TABLE_BLOCK = 8192  # periods of the reference tabulated at once
+
+
 def _at(message: str, t: float, k: int) -> str:
     return f"{message} at t={t:.6g} s (period {k})"
 
@@ -238,9 +260,12 @@ def _loop(plant, controller, reference, measure, dist, log: _Log, ref0, callback
     period = _Lane(plant, controller, reference, measure, dist, log).period
     ts = log.t.tolist()  # Python floats: cheaper to index and to pass than numpy scalars (the same values)
     qd, vd, ad = ref0
+    table = _reference_table(reference, log)
     for k in range(N + 1):
         t = ts[k]
-        if k > 0:
+        if table:
+            qd, vd, ad = log.q_d[k], log.v_d[k], log.a_d[k]
+        elif k > 0:
             qd, vd, ad = _reference(reference, t, nq, nv)
         end = period(k, t, qd, vd, ad)
         if end is not None:
@@ -334,9 +359,11 @@ def simulate(
     q, v = state_shapes(q_d0 if q0 is None else q0, np.zeros(nv) if v0 is None else v0, nq, nv)
     plant.reset(q, v)
     dist = _dist.check(disturbance, nv)
+    log = _Log(N, nq, nv, dt)
+    if type(plant) is PinocchioPlant:  # its stage times are known: a vectorised disturbance is tabulated
+        dist = _dist.tabulated(dist, log.t[:-1], dt, plant.substeps)
     callback, callback_every, live = _attach_viz(viz, robot, controller, dt, callback, callback_every)
 
-    log = _Log(N, nq, nv, dt)
     controller.reset()
     bar = _progress(N, progress)
     wall0 = time.perf_counter()

@@ -68,6 +68,22 @@ class _TangentReference:
         d, dd, ddd = self.offset(t)
         return pin.integrate(self.model, self.q_home, d), dd, ddd
 
+    def offsets(self, ts: np.ndarray):  # pragma: no cover - optional: a subclass may vectorise its offset
+        """δ, δ', δ'' at every time of ``ts``, shapes (len(ts), nv), or None (no vectorised form)."""
+        return None
+
+    def table(self, ts):
+        """(q_d, v_d, a_d) at every time of ``ts``, shapes (len(ts), nq), (len(ts), nv), (len(ts), nv): the values
+        ``self(t)`` returns, row by row; None where this reference has no vectorised offset (see :func:`tabulate`)."""
+        if type(self).__call__ is not _TangentReference.__call__:
+            return None
+        out = self.offsets(np.asarray(ts, dtype=float))
+        if out is None:
+            return None
+        d, dd, ddd = out
+        integrate, model, home = pin.integrate, self.model, self.q_home
+        return np.array([integrate(model, home, x) for x in d]).reshape(len(d), self.nq), dd, ddd
+
 
 class SumOfSines(_TangentReference):
     """δ_i(t) = Σ_k A_ik sin(ω_ik t + φ_ik) around ``q_home``, for any n.
@@ -114,6 +130,18 @@ class SumOfSines(_TangentReference):
         d = (self.amplitude * s).sum(axis=1)
         dd = (self.amplitude * self.omega * c).sum(axis=1)
         ddd = -(self.amplitude * self.omega**2 * s).sum(axis=1)
+        return d, dd, ddd
+
+    def offsets(self, ts: np.ndarray):
+        """:meth:`offset` at every time of ``ts`` in one vectorised evaluation (the same operations, element by
+        element, so the same values), shapes (len(ts), nv); None if a subclass redefines :meth:`offset`."""
+        if type(self).offset is not SumOfSines.offset:
+            return None
+        arg = self.omega[None] * ts[:, None, None] + self.phase[None]
+        s, c = np.sin(arg), np.cos(arg)
+        d = (self.amplitude[None] * s).sum(axis=2)
+        dd = ((self.amplitude * self.omega)[None] * c).sum(axis=2)
+        ddd = -((self.amplitude * self.omega**2)[None] * s).sum(axis=2)
         return d, dd, ddd
 
     def bounds(self):
@@ -179,6 +207,34 @@ def evaluate(ref: Reference, t: float, nq: int, nv: int):
     return q_d, v_d, a_d
 
 
+def tabulate(ref: Reference, ts, nq: int, nv: int):
+    """``(q_d, v_d, a_d)`` of ``ref`` at every time of ``ts`` (arrays (len(ts), nq), (len(ts), nv), (len(ts), nv))
+    in one vectorised evaluation, or None where ``ref`` has none (a ``table(ts)`` method) or it does not give exactly
+    what ``ref(t)`` gives.
+
+    The simulator evaluates the reference over the run's whole time grid at once this way (a
+    :class:`SumOfSines` costs there about what one call costs). The table is checked against ``ref(t)``
+    at a few times spread over ``ts`` (first, last and between), bit for bit: a reference whose calls
+    differ from its table (a subclass, a platform's vectorised sin rounding otherwise) is called
+    period by period as before.
+    """
+    fn = getattr(ref, "table", None)
+    ts = np.asarray(ts, dtype=float)
+    if not callable(fn) or ts.ndim != 1 or not len(ts):
+        return None
+    out = fn(ts)
+    if out is None:
+        return None
+    Q, V, A = (np.asarray(x, dtype=float) for x in out)
+    if Q.shape != (len(ts), nq) or V.shape != (len(ts), nv) or A.shape != (len(ts), nv):
+        return None
+    for k in sorted({0, len(ts) // 3, len(ts) // 2, (2 * len(ts)) // 3, len(ts) - 1}):
+        q, v, a = ref(float(ts[k]))
+        if not (np.array_equal(q, Q[k]) and np.array_equal(v, V[k]) and np.array_equal(a, A[k])):
+            return None
+    return Q, V, A
+
+
 def check_limits(ref: Reference, model, T: float, *, dt: float = 1e-2, margin: float = 0.0) -> None:
     """Raise TrajectoryError if ``ref`` leaves the joint position or velocity limits on [0, T].
 
@@ -225,5 +281,6 @@ __all__ = [
     "Quintic",
     "quintic",
     "evaluate",
+    "tabulate",
     "check_limits",
 ]

@@ -656,11 +656,12 @@ def _preflight(robot: str, controller: str, dt: float) -> None:
     """Build ``controller`` once for the preset's nominal arm: it must fit the robot (cached on success)."""
     import warnings
 
+    from . import design_cache
     from .presets import presets
 
     preset = presets[robot]
     exp = preset.experiment(actual=preset.nominal(), T=dt, dt=dt)  # the nominal as plant: writes nothing
-    with warnings.catch_warnings():
+    with warnings.catch_warnings(), design_cache.use():  # an H∞ design of the same inputs is read from disk
         warnings.simplefilter("ignore")
         ctrl = exp.controller(controller)
     _remember(_key(exp, controller, 0, dt), ctrl)  # designed once: the workers get it (see _controller)

@@ -1117,10 +1117,23 @@ def design_hinf(
     t0 = time.perf_counter()
     s = _structure(n=n, Kp=Kp, Kv=Kv, Q=Q, R=R, D=D, Ea=Ea, Eb=Eb, xi=xi, mu=mu, zeta=zeta)
     req = _request(s, gamma, objective, solver, margin_fraction, rtol, surface, t0)
+    from . import design_cache  # a disk cache, read and written only inside design_cache.use()
+
+    salt = _cache_salt() if design_cache.enabled() else None
+    cached = None if salt is None else design_cache.load(req, salt, _check, _result)
+    if cached is not None:
+        return cached
     k = _normalisation(s, req.g)
-    if k == 0:
-        return _DESIGNERS[req.objective](req)
-    return _unscaled(req, k)
+    d = _DESIGNERS[req.objective](req) if k == 0 else _unscaled(req, k)
+    if salt is not None:
+        design_cache.store(req, salt, d)
+    return d
+
+
+def _cache_salt() -> bytes:
+    """What a cached design depends on besides its inputs: this module's source and knobs."""
+    with open(__file__, "rb") as fh:
+        return fh.read() + repr((_BALANCED, _DENSE_MAX_N, _DEFAULT_RTOL)).encode()
 
 
 def _normalisation(s: _Structure, g: float) -> int:

@@ -48,6 +48,13 @@ default ``~/.cache/hybridctl/urdf``), as ``<name>-<hash>.urdf`` where
 bytes and every parameter actually used (including the sampled per-link
 factors). The same perturbation of the same file therefore always writes the
 same file, and files are kept for inspection (delete the folder to clean up).
+
+In the default folder, each file is also indexed by the call's inputs (``index/<key>.json``: the record,
+the file's SHA-256): a later call with the same nominal URDF (its bytes), the same inputs and name, by
+the same version of this module, is built from that file, without parsing, rescaling and writing the
+URDF again (a few milliseconds instead of a few dozen, and no yourdfpy import, 1–2 s per process: what
+a campaign's workers repeat for every sample). A file that changed, a nominal modified after loading, a
+seed drawn afresh or an ``out_dir`` take the full path.
 """
 
 from __future__ import annotations
@@ -68,6 +75,7 @@ from .errors import (
     FrameNotFoundError,
     ModelMismatchError,
     ModelNotFoundError,
+    OutputFileError,
     ParameterError,
     URDFError,
 )
@@ -504,6 +512,22 @@ def perturb(
     >>> actual = hc.perturb(nominal, mass_scale=2.0, length_scale=1.2)  # doctest: +SKIP
     """
     reject_unknown("perturb()", unknown, _KEYWORDS)
+    inputs = {
+        "mass_scale": mass_scale,
+        "length_scale": length_scale,
+        "inertia_scale": inertia_scale,
+        "com_shift": com_shift,
+        "payload": payload,
+        "payload_frame": payload_frame,
+        "payload_com": payload_com,
+        "payload_radius": payload_radius,
+        "mass_spread": mass_spread,
+        "com_spread": com_spread,
+        "seed": seed,
+    }
+    reuse = _Reuse.of(nominal, inputs, out_dir, name)
+    if reuse is not None and reuse.entry is not None:  # written before from the same inputs: built from that file
+        return _build(reuse.nominal, reuse.path, reuse.src, reuse.entry["record"], load_geometry, reuse.entry["name"])
     nominal, src, src_bytes, robot = _read_nominal(nominal)
     links = [link.name for link in robot.links]
     joints = {j.name: j for j in robot.joints}
@@ -532,33 +556,27 @@ def perturb(
     _validate_result(robot, per_link, static)
 
     # -- record, name, write ----------------------------------------------------------------------
-    inputs = {
-        "mass_scale": mass_scale,
-        "length_scale": length_scale,
-        "inertia_scale": inertia_scale,
-        "com_shift": com_shift,
-        "payload": payload,
-        "payload_frame": payload_frame,
-        "payload_com": payload_com,
-        "payload_radius": payload_radius,
-        "mass_spread": mass_spread,
-        "com_spread": com_spread,
-        "seed": seed,
-    }
     record = _record(nominal, src, src_bytes, inputs, factors["seed"], per_link, payload_record)
     model_name = name if name is not None else f"{nominal.name}-perturbed"
     if not isinstance(model_name, str) or not model_name:
         raise ParameterError(f"name must be a non-empty string, got {name!r}")
     folder = Path(out_dir).expanduser() if out_dir is not None else cache_dir()
     path = (folder / f"{_safe_name(model_name)}-{record['hash']}.urdf").resolve()
-    _write_urdf(robot, path, src, record["hash"])
+    data = _write_urdf(robot, path, src, record["hash"])
     record["urdf_path"] = str(path)
+    if reuse is not None:
+        reuse.remember(record, data, _model_mass(nominal), model_name)
+    return _build(nominal, path, src, record, geometry, model_name)
 
-    # -- build ------------------------------------------------------------------------------------
+
+def _build(nominal, path: Path, src: Path, record: dict, load_geometry, name: str) -> RobotModel:
+    """The perturbed RobotModel from its written URDF ``path`` (joints, locks, gravity, home and armature of
+    ``nominal``; ``record`` as its ``perturbation``)."""
+    geometry = nominal.visual_model is not None if load_geometry is None else bool(load_geometry)
     actual = build_from_urdf(
         path,
         package_dirs=nominal.package_dirs,
-        name=model_name,
+        name=name,
         lock_joints=nominal.locked_joints,
         q_lock=nominal.q_lock,
         gravity=np.array(nominal.model.gravity.linear),
@@ -573,6 +591,92 @@ def perturb(
     # it comes from the nominal's SRDF and is not in the written URDF.
     actual.model.armature = np.array(nominal.model.armature, dtype=float)
     return actual
+
+
+def _canonical(value):
+    """``value`` as a JSON-serialisable structure that keeps its types (so that 1 and "1" differ); TypeError for
+    anything else (then nothing is reused)."""
+    if value is None or isinstance(value, (bool, str)):
+        return value
+    if isinstance(value, (int, float)):
+        return [type(value).__name__, repr(value)]
+    if isinstance(value, (np.integer, np.floating)):
+        return ["np", value.dtype.str, repr(value.item())]
+    if isinstance(value, np.ndarray):
+        return ["nd", value.dtype.str, list(value.shape), _canonical(value.tolist())]
+    if isinstance(value, (list, tuple)):
+        return [type(value).__name__, [_canonical(v) for v in value]]
+    if isinstance(value, Mapping):
+        return ["map", [[_canonical(k), _canonical(v)] for k, v in value.items()]]
+    raise TypeError(type(value).__name__)
+
+
+def _model_mass(robot: RobotModel) -> float:
+    """The total mass of a RobotModel's bodies (what :func:`_read_nominal` compares with its URDF's)."""
+    return sum(robot.model.inertias[i].mass for i in range(robot.model.njoints))
+
+
+_SOURCE: list = []  # this module's source hash, read once
+
+
+class _Reuse:
+    """The perturbed URDFs written before, by their inputs: a perturbation of the same nominal URDF (its bytes),
+    with the same inputs (types included), name and folder, by this very code (its source hash), is the
+    same file and record; it is built from that file, without parsing and writing the URDF again (nor
+    importing yourdfpy). An index entry ``<cache_dir()>/index/<key>.json`` holds the record, the file's
+    SHA-256, the model's name and the nominal model's total mass (a nominal modified after loading takes
+    the full path, which refuses it); a file that changed or vanished is written again."""
+
+    def __init__(self, nominal, src: Path, path: Path, entry_path: Path):
+        self.nominal, self.src, self.entry_path = nominal, src, entry_path
+        self.path, self.entry = path, None
+
+    @classmethod
+    def of(cls, nominal, inputs: dict, out_dir, name):
+        """The reuse slot of this call, or None where nothing can be reused (an unseeded spread, odd inputs)."""
+        if inputs["seed"] is None and (inputs["mass_spread"] or inputs["com_spread"]):
+            return None  # a fresh seed is drawn: never the same perturbation
+        if out_dir is not None:
+            return None  # a folder of the caller's: only the URDF goes there, as before
+        if isinstance(nominal, pin.Model) or not isinstance(nominal, RobotModel) or nominal.urdf_path is None:
+            return None
+        try:
+            src = Path(nominal.urdf_path)
+            src_bytes = src.read_bytes()
+            if not _SOURCE:
+                _SOURCE.append(hashlib.sha256(Path(__file__).read_bytes()).hexdigest())
+            material = json.dumps([_FORMAT, _SOURCE[0], hashlib.sha256(src_bytes).hexdigest(), str(src),
+                                   _canonical(inputs), _canonical(name)], sort_keys=True)
+        except (OSError, TypeError, ValueError):
+            return None
+        digest = hashlib.sha256(material.encode()).hexdigest()[:32]
+        slot = cls(nominal, src, None, cache_dir() / "index" / f"{digest}.json")
+        slot._look()
+        return slot
+
+    def _look(self) -> None:
+        try:
+            entry = json.loads(self.entry_path.read_text())
+            path = Path(entry["record"]["urdf_path"])
+            if entry["format"] != _FORMAT or not isinstance(entry["name"], str):
+                return
+            if hashlib.sha256(path.read_bytes()).hexdigest() != entry["urdf_sha256"]:
+                return
+        except (OSError, ValueError, KeyError, TypeError):
+            return
+        if _model_mass(self.nominal) != float(entry["nominal_mass"]):
+            return  # the nominal model is not the one perturbed then (modified after loading?): the full path
+        self.path, self.entry = path, entry
+
+    def remember(self, record: dict, data: bytes, nominal_mass: float, name: str) -> None:
+        """Index what was just written (best effort: an index that cannot be written is skipped)."""
+        entry = {"format": _FORMAT, "record": record, "urdf_sha256": hashlib.sha256(data).hexdigest(),
+                 "nominal_mass": nominal_mass, "name": name}
+        try:
+            atomic_write(self.entry_path, json.dumps(entry, sort_keys=True, allow_nan=False),
+                         what="the perturbation index")
+        except (OutputFileError, ValueError):
+            pass
 
 
 # ------------------------------------------------------------------------------------------------
@@ -786,8 +890,8 @@ def _record(nominal, src: Path, src_bytes: bytes, inputs: dict, seed_used, per_l
     return record
 
 
-def _write_urdf(robot, path: Path, src: Path, digest: str) -> None:
-    """Serialise ``robot`` to ``path`` atomically, with a comment saying where it came from."""
+def _write_urdf(robot, path: Path, src: Path, digest: str) -> bytes:
+    """Serialise ``robot`` to ``path`` atomically, with a comment saying where it came from; the bytes written."""
     from lxml import etree
 
     writer = _writer_class()(
@@ -799,7 +903,9 @@ def _write_urdf(robot, path: Path, src: Path, digest: str) -> None:
     xml = etree.tostring(writer.write_xml(), xml_declaration=True, pretty_print=True, encoding="utf-8")
     comment = f"<!-- written by hybridctl.perturb from {src.name} (perturbation {digest}) -->\n"
     head, _, body = xml.partition(b"\n")
-    _write_atomic(path, head + b"\n" + comment.encode() + body)
+    data = head + b"\n" + comment.encode() + body
+    _write_atomic(path, data)
+    return data
 
 
 __all__ = ["perturb", "inertia_is_physical", "cache_dir", "INERTIA_TOL"]

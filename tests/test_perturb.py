@@ -520,3 +520,74 @@ def test_write_is_atomic_and_os_errors_name_the_path(two_link, tmp_path):
         perturb(two_link, mass_scale=2.0, out_dir=blocker)
     assert isinstance(exc.value, OSError) and isinstance(exc.value, HybridCtlError)
     assert exc.value.filename.startswith(str(blocker))
+
+
+# ------------------------------------------------------------------------------------------------
+# reuse of the files written before (the index)
+# ------------------------------------------------------------------------------------------------
+def _same_model(a, b):
+    for i in range(a.model.njoints):
+        assert np.array_equal(a.model.inertias[i].toDynamicParameters(), b.model.inertias[i].toDynamicParameters())
+        assert np.array_equal(a.model.jointPlacements[i].homogeneous, b.model.jointPlacements[i].homogeneous)
+    assert np.array_equal(a.model.armature, b.model.armature) and np.array_equal(a.q_home, b.q_home)
+    assert a.name == b.name and a.urdf_path == b.urdf_path and a.perturbation == b.perturbation
+
+
+def test_the_same_inputs_are_built_from_the_file_written_before(panda, tmp_path, monkeypatch):
+    import sys
+
+    hp = sys.modules["hybridctl.perturb"]  # the module (hybridctl.perturb is the function)
+    kw = dict(mass_spread=0.2, com_spread=0.005, seed=7, payload=0.7, payload_frame="panda_link8", name="s7")
+    first = perturb(panda, **kw)
+    (entry,) = (tmp_path / "cache" / "index").glob("*.json")
+    calls = []
+    monkeypatch.setattr(hp, "_read_nominal", lambda *a: calls.append(a) or pytest.fail("parsed again"))
+    again = perturb(panda, **kw)  # from the index: nothing parsed or written
+    _same_model(first, again)
+    assert not calls and len(list((tmp_path / "cache" / "index").glob("*.json"))) == 1
+    monkeypatch.undo()
+    monkeypatch.setenv("HYBRIDCTL_CACHE", str(tmp_path / "cache"))
+    # a file that changed is written again (and the index follows)
+    first.urdf_path.write_bytes(first.urdf_path.read_bytes() + b"\n")
+    mended = perturb(panda, **kw)
+    _same_model(first, mended)
+    assert mended.urdf_path.read_bytes().endswith(b"</robot>\n")
+    _same_model(first, perturb(panda, **kw))
+    entry.write_text("{not json")  # a broken entry: the full path, rewritten
+    _same_model(first, perturb(panda, **kw))
+
+
+def test_what_is_not_reused(two_link, tmp_path):
+    index = tmp_path / "cache" / "index"
+    perturb(two_link, mass_scale=2)
+    perturb(two_link, mass_scale=2.0)  # another input (int and float are told apart), the same file
+    assert len(list(index.glob("*.json"))) == 2
+    perturb(two_link, mass_spread=0.1)  # unseeded: a fresh seed each time, never reused
+    perturb(two_link, mass_scale=3.0, out_dir=tmp_path / "mine")  # the caller's folder gets the URDF only
+    assert len(list(index.glob("*.json"))) == 2
+    assert [p.name for p in (tmp_path / "mine").iterdir()] == [p.name for p in (tmp_path / "mine").glob("*.urdf")]
+
+
+def test_a_modified_nominal_is_refused_after_a_reuse_too():
+    nominal = load_model(str(TWO_LINK), load_geometry=False)
+    perturb(nominal, mass_scale=2.0)
+    perturb(nominal, mass_scale=2.0)
+    nominal.model.inertias[2].mass = 5.0
+    with pytest.raises(ModelMismatchError, match=r"total mass 9 kg differs from its URDF's 8 kg"):
+        perturb(nominal, mass_scale=2.0)
+
+
+def test_a_reuse_needs_no_urdf_parser(tmp_path):
+    """Built from the index, a perturbation imports neither yourdfpy nor trimesh (1–2 s per process)."""
+    import subprocess
+    import sys
+
+    code = ("import sys, hybridctl as hc\n"
+            "nom = hc.load_model('panda', lock_joints=['panda_finger_joint1', 'panda_finger_joint2'],"
+            " load_geometry=False)\n"
+            "a = hc.perturb(nom, mass_spread=0.2, seed=3, load_geometry=False)\n"
+            "print('yourdfpy' in sys.modules, 'trimesh' in sys.modules)\n")
+    env = {**__import__("os").environ, "HYBRIDCTL_CACHE": str(tmp_path / "cache")}
+    run = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+           for _ in range(2)]
+    assert run[0].stdout.split() == ["True", "True"] and run[1].stdout.split() == ["False", "False"]

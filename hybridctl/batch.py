@@ -237,6 +237,8 @@ class _Lockstep:
         for i, p in enumerate(plants):
             self.RK[i, K.RK_Q], self.RK[i, K.RK_V] = p.q, p.v
         self.A = np.zeros((n_s, nv))
+        self.U = np.zeros((3, n_s, nv))  # the stage torques of a period
+        self.TAU_CTC = np.zeros((n_s, nv))
         self.LIM = np.array([p.limits for p in plants])
         self.COUNT = np.array([p.saturation_count for p in plants])
         self.EXCESS = np.array([p.saturation_excess for p in plants])
@@ -267,48 +269,59 @@ class _Lockstep:
             else:
                 lg.parts = {"tau0": self.TAU[i]}  # CTC's torque is τ0
 
-    def _control(self, t, k, qd, vd, ad, act, models):
+    def _views(self, act, models) -> None:
+        """Per active sample, its models and the rows of the batch arrays its Pinocchio calls read and write
+        (built once per set of active samples: no view is made per call)."""
+        RK, A, U, T = self.RK, self.A, self.U, self.TAU_CTC
+        self.control_views = [(*models[i], RK[i, 0], RK[i, 1], self.Ms[i], self.Hs[i]) if self.kind == "hybrid"
+                              else (*models[i], RK[i, 0], RK[i, 1], A[i], T[i]) for i in act]
+        self.step_views = [(*self.plant_models[i], RK[i, 0], RK[i, 1], RK[i, 2], RK[i, 3], A[i], U[0, i], U[1, i],
+                            U[2, i]) for i in act]
+
+    def _control(self, t, k, qd, vd, ad, act):
         """The commanded torques of the active samples, (n_s, nv); the parts logged."""
         RK, kern = self.RK, self.kernels
         if self.kind == "hybrid":
-            Ms, Hs = self.Ms, self.Hs
-            for i in act:
-                m, d = models[i]
-                q, v = RK[i, 0], RK[i, 1]
-                Ms[i] = pin.crba(m, d, q)
-                Hs[i] = pin.nonLinearEffects(m, d, q, v)
-            kern["hybrid_step_batch_loops"](t, RK, qd, vd, ad, Ms, Hs, self.Cs, self.STs, self.active, self.OUT)
+            crba, nle = pin.crba, pin.nonLinearEffects
+            for m, d, q, v, M, H in self.control_views:
+                M[:] = crba(m, d, q)
+                H[:] = nle(m, d, q, v)
+            kern["hybrid_step_batch_loops"](t, RK, qd, vd, ad, self.Ms, self.Hs, self.Cs, self.STs, self.active,
+                                            self.OUT)
             self.PARTS[act, k] = self.OUT[act, 1:7]
             self.WN[act, k] = self.STs[act, self.K.S_NORM]
             return self.OUT[:, 0]
-        A = self.A
-        kern["ctc_accel_batch_loops"](RK, qd, vd, ad, self.KP, self.KV, self.active, A)
-        tau = np.empty_like(A)
-        for i in act:
-            m, d = models[i]
-            tau[i] = pin.rnea(m, d, RK[i, 0], RK[i, 1], A[i])
-        return tau
+        kern["ctc_accel_batch_loops"](RK, qd, vd, ad, self.KP, self.KV, self.active, self.A)
+        rnea = pin.rnea
+        for m, d, q, v, a, tau in self.control_views:
+            tau[:] = rnea(m, d, q, v, a)
+        return self.TAU_CTC
 
     def _step(self, tau, t, h, dist, act):
         """One RK4 period of the active samples; their divergence flags."""
-        RK, A, kern = self.RK, self.A, self.kernels
+        RK, A, U, kern = self.RK, self.A, self.U, self.kernels
         if dist is not None:  # checked as the plant checks it (a SourceError ends every sample's run)
             check = self.lanes[act[0]].plant._disturbance
             d0, d1, d2 = check(dist, t), check(dist, t + 0.5 * h), check(dist, t + h)
             for i in act:
                 self.lanes[i].plant._last_disturbance = (d0, d1, d2)
-            us = (tau + d0, tau + d1, tau + d1, tau + d2)
+            np.add(tau, d0, out=U[0])  # the stage torques τ + τ_d(t), τ + τ_d(t + h/2), τ + τ_d(t + h)
+            np.add(tau, d1, out=U[1])
+            np.add(tau, d2, out=U[2])
         else:
             d0 = None
-            us = (tau, tau, tau, tau)
+            U[:] = tau
         aba, stage = pin.aba, kern["rk4_stage_batch_loops"]
-        for s in range(4):
-            u = us[s]
-            for i in act:
-                m, d = self.plant_models[i]
-                A[i] = aba(m, d, RK[i, 0], RK[i, 1], u[i]) if s == 0 else aba(m, d, RK[i, 2], RK[i, 3], u[i])
-            if s < 3:
-                stage(RK, A, s + 1, h, self.active)
+        views = self.step_views
+        for m, d, q, v, _, _, a, u0, _, _ in views:
+            a[:] = aba(m, d, q, v, u0)
+        stage(RK, A, 1, h, self.active)
+        for s in (2, 3):
+            for m, d, _, _, qs, vs, a, _, u1, _ in views:
+                a[:] = aba(m, d, qs, vs, u1)
+            stage(RK, A, s, h, self.active)
+        for m, d, _, _, qs, vs, a, _, _, u2 in views:
+            a[:] = aba(m, d, qs, vs, u2)
         div = np.zeros(len(self.lanes), dtype=np.bool_)
         kern["rk4_finish_batch_loops"](RK, A, h, self.MAXV, self.active, div)
         return d0, div
@@ -324,6 +337,7 @@ class _Lockstep:
         self.plant_models = [(lane.plant.model, lane.plant.data) for lane in lanes]
         act = list(range(n_s))
         self.active = np.array(act, dtype=np.int64)
+        self._views(act, models)
         ts, h = lanes[0].log.t.tolist(), lanes[0].log.dt
         dist = lanes[0].dist
         qd, vd, ad = ref0
@@ -341,7 +355,7 @@ class _Lockstep:
                     for i in act:
                         ends[i] = (N, None, time.perf_counter() - wall0)
                     break
-                tau_c = self._control(t, k, qd, vd, ad, act, models)
+                tau_c = self._control(t, k, qd, vd, ad, act)
                 self.TAUC[act, k] = tau_c[act]
                 if self.clamp:
                     tau = np.empty_like(tau_c)
@@ -360,6 +374,7 @@ class _Lockstep:
                 if div.any():
                     act = self._stop_diverged(act, div, k, t, reference, ends, wall0)
                     self.active = np.array(act, dtype=np.int64)
+                    self._views(act, models)
                     if not act:
                         break
                 if bar is not None and k % 200 == 0:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import signal
 import sys
 from pathlib import Path
 
@@ -421,6 +422,9 @@ def main(argv=None) -> int:
     except BrokenPipeError:  # `hybridctl ... | head`: the reader left; nothing to report
         _quiet_stdout()
         return 0
+    finally:
+        if argv is None:  # the program (not a call from Python): its work is done, a Ctrl-C during the
+            signal.signal(signal.SIGINT, signal.SIG_IGN)  # interpreter's teardown would only print a traceback
 
 
 def _one_line(exc: BaseException) -> str:

@@ -9,7 +9,9 @@ Run by hand (not a test):  python benchmarks/bench_fast.py [--repeats 3] [--swee
     Python-call floor of the same steps — crba + nle + 4 aba + integrate, bare calls on the run's own
     states — for UR5 and Panda (target ≤ 3);
 (c) with ``--sweep``: ``hybridctl sweep`` of 64 Panda plants × (ctc, hybrid) × 2 s on 2 workers, wall
-    time including start-up, against the floor of (b) spread over the cores (target ≤ 4);
+    time including start-up, against the floor of (b) spread over the cores (target ≤ 4): once cold (empty
+    caches: the H∞ design solved, every perturbed URDF parsed and written) and once warm (the same caches:
+    :mod:`hybridctl.design_cache`, the perturbation index of :func:`hybridctl.perturb`);
 (d) ``simulate_batch`` of N Panda plants against N single runs, per sample-step.
 
 Each ratio is measured ``--repeats`` times in one run (the machine is shared): the table gives the
@@ -123,13 +125,19 @@ def ratio_b(name: str, T: float = 5.0) -> tuple[float, float, float]:
     return min(walls), fl, min(walls) / fl
 
 
-def ratio_c(samples: int = 64, T: float = 2.0, workers: int = 2) -> tuple[float, float, float]:
-    """(sweep wall s including start-up, floor over the cores s, ratio)."""
+def ratio_c(samples: int = 64, T: float = 2.0, workers: int = 2,
+            caches: str | None = None) -> tuple[float, float, float]:
+    """(sweep wall s including start-up, floor over the cores s, ratio). ``caches``: a folder for the perturbed
+    URDFs and the H∞ designs (empty: a cold start; filled by an earlier call: warm), else the user's caches."""
+    env = dict(os.environ)
+    if caches is not None:
+        env.update(HYBRIDCTL_CACHE=os.path.join(caches, "urdf"), HYBRIDCTL_DESIGN_CACHE=os.path.join(caches, "designs"))
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "hybridctl.cli", "sweep", "--robot", "panda", "--samples", str(samples),
                "--duration", str(T), "--workers", str(workers), "--out", os.path.join(tmp, "c")]
         t0 = time.perf_counter()
-        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL)
+        subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env,
+                       cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         wall = time.perf_counter() - t0
     exp = hc.presets["panda"].experiment(T=0.5)
     r = exp.run(exp.controller("ctc"), progress=False)
@@ -186,7 +194,7 @@ def main():
     two = hc.load_model("two_link", load_geometry=False)
     panda = hc.load_model("panda", lock_joints=PANDA_LOCK, load_geometry=False)
     states = {"two_link": _closed_loop_states(two, 2000), "panda": _closed_loop_states(panda, 2000)}
-    rows = {k: [] for k in ("a2", "ap", "bu", "bp", "c", "d")}
+    rows = {k: [] for k in ("a2", "ap", "bu", "bp", "c", "cw", "d")}
     for _ in range(args.repeats):
         rows["a2"].append(ratio_a(two, states["two_link"]))
         rows["ap"].append(ratio_a(panda, states["panda"]))
@@ -194,15 +202,18 @@ def main():
         rows["bp"].append(ratio_b("panda"))
         if not args.no_batch:
             rows["d"].append(ratio_d())
-    if args.sweep:
-        rows["c"].append(ratio_c())
+    if args.sweep:  # cold (empty caches: the LMI solved, every URDF written), then warm (the same caches)
+        with tempfile.TemporaryDirectory() as caches:
+            rows["c"].append(ratio_c(caches=caches))
+            rows["cw"].append(ratio_c(caches=caches))
     print(f"{'':34s} {'measured':>10s} {'floor':>10s}")
     print(_row("(a) two_link hybrid update", rows["a2"], "µs", "≤ 3"))
     print(_row("(a) panda hybrid update", rows["ap"], "µs", "≤ 3"))
     print(_row("(b) ur5 5 s hybrid closed loop", rows["bu"], "s", "≤ 3"))
     print(_row("(b) panda 5 s hybrid closed loop", rows["bp"], "s", "≤ 3"))
     if rows["c"]:
-        print(_row("(c) sweep panda 64×(ctc,hybrid)×2 s", rows["c"], "s", "≤ 4"))
+        print(_row("(c) sweep panda 64×(ctc,hybrid)×2 s cold", rows["c"], "s", "≤ 4"))
+        print(_row("(c) the same, warm caches", rows["cw"], "s", "≤ 4"))
     if rows["d"]:
         print(_row("(d) panda batch of 16 (µs/sample-step)", rows["d"], "µs", "×single"))
 

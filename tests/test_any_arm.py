@@ -126,7 +126,7 @@ def test_issue_10_cases_first_try(name):
 
 
 def test_baseline_rules(two_link, panda):
-    """smc: Φ = k dt / PERIOD_FRACTION; pd: ρ(dt M0⁻¹ K_D) ≤ 1 over the configurations; slotine_li: Λ the slow root."""
+    """smc: Φ = k dt / PERIOD_FRACTION; pd: ρ(dt M0⁻¹ K_D) = 0.25 over the configurations; slotine_li: Λ slow."""
     smc = make("smc", panda)
     np.testing.assert_allclose(smc.phi, smc.k * DT / PERIOD_FRACTION)
     np.testing.assert_allclose(make("smc", panda, dt=2e-3).phi, 2 * smc.phi)
@@ -134,8 +134,10 @@ def test_baseline_rules(two_link, panda):
         pd = make("pd", robot)
         rho = max(np.max(np.abs(np.linalg.eigvals(DT * Mi @ pd.Kv)))
                   for Mi in _inverse_inertias(robot, _configs(robot)))
-        assert rho <= 1.0 + 1e-9, rho
-        np.testing.assert_allclose(np.diag(pd.Kp) / np.diag(pd.Kv), 2.0)  # the damping ratio is kept
+        assert rho <= 0.25 + 1e-9, rho
+        kp, kd = np.diag(pd.Kp), np.diag(pd.Kv)
+        np.testing.assert_allclose(2 * kp / kd, 2 * kp[0] / kd[0], rtol=1e-9)  # one ω_n = 2 K_P / K_D for all
+        assert rho == pytest.approx(0.25, rel=1e-9)  # critically damped at PD_FRACTION
     sl = make("slotine_li", two_link)
     lam_slow = (50 - np.sqrt(50**2 - 4 * 100)) / 2
     np.testing.assert_allclose(np.diag(sl.Lambda), lam_slow)

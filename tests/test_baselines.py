@@ -116,23 +116,46 @@ def test_pd_gravity_formula(name, robots):
     np.testing.assert_allclose(sum(ctrl.parts().values()), tau, rtol=1e-12, atol=1e-10)
 
 
-def test_pd_gravity_default_gains_are_matched_to_ctc(two_link):
-    """Default K_P, K_D = diag(M0(q_home)) × (100, 50); coupled=True gives M0(q_home) × (100, 50)."""
+def test_pd_gravity_ctc_bandwidth_gains_are_matched_to_ctc(two_link):
+    """bandwidth='ctc': K_P, K_D = diag(M0(q_home)) × (100, 50); coupled=True gives M0(q_home) × (100, 50)."""
     M = mass_matrix(two_link.model, two_link.create_data(), two_link.q_home)
-    ctrl = PDGravity(two_link)
+    ctrl = make("pd", two_link, bandwidth="ctc")
     np.testing.assert_allclose(ctrl.Kp, np.diag(100 * np.diag(M)))
     np.testing.assert_allclose(ctrl.Kv, np.diag(50 * np.diag(M)))
     Kp, Kv = PDGravity.matched_gains(two_link, coupled=True)
     np.testing.assert_allclose(Kp, 100 * M)
     np.testing.assert_allclose(Kv, 50 * M)
+    with pytest.raises(hc.ParameterError, match="bandwidth must be 'period' or 'ctc', got 'fast'"):
+        make("pd", two_link, bandwidth="fast")
+    with pytest.raises(hc.ParameterError, match="bandwidth='ctc'"):
+        make("pd", two_link, coupled=True)
+
+
+def test_pd_gravity_default_is_critically_damped_at_the_period_limit(two_link):
+    """Default K_P = ω_n² m, K_D = 2 ω_n m, m_j = 1/max_q (M0⁻¹)_jj, ρ(dt M0⁻¹ K_D) = 0.25 attained over the
+    joint-range configurations (recomputed here with numpy inverses, not the sizing helpers)."""
+    from hybridctl.controllers.sizing import operating_configurations
+
+    ctrl = PDGravity(two_link)
+    qs = operating_configurations(two_link)
+    Minv = [np.linalg.inv(mass_matrix(two_link.model, two_link.create_data(), q)) for q in qs]
+    m = 1.0 / np.max([np.diag(Mi) for Mi in Minv], axis=0)
+    kd, kp = np.diag(ctrl.Kv), np.diag(ctrl.Kp)
+    w = kd / (2 * m)
+    np.testing.assert_allclose(w, w[0], rtol=1e-12)  # one ω_n for every joint
+    np.testing.assert_allclose(kp, w**2 * m, rtol=1e-12)  # critically damped: K_D² = 4 m K_P
+    rho = max(np.max(np.abs(np.linalg.eigvals(DT * Mi @ ctrl.Kv))) for Mi in Minv)
+    assert rho == pytest.approx(0.25, rel=1e-9)
+    assert 20.0 < w[0] < 250.0  # far stiffer than CTC's 10 rad/s, far below the period's 1000 rad/s
 
 
 def test_factories_reproduce_defaults(two_link):
     """The registry factories with CTC gains 100, 50 give each baseline's default gains; other gains change them."""
     for key, cls in (("pd", PDGravity), ("smc", SlidingMode), ("slotine_li", SlotineLi)):
         assert make(key, two_link, Kp=100.0, Kv=50.0).describe() == cls(two_link).describe()
+        matched = make(key, two_link, bandwidth="ctc") if key == "pd" else cls(two_link)  # pd: CTC-matched
         with pytest.warns(DeprecationWarning, match="from_ctc_gains"):
-            assert cls.from_ctc_gains(two_link).describe() == cls(two_link).describe()
+            assert cls.from_ctc_gains(two_link).describe() == matched.describe()
     sl = make("slotine_li", two_link, Kp=[100.0, 64.0], Kv=[50.0, 20.0])
     lam, kd = np.diag(sl.Lambda), np.diag(sl.KD) / home_inertia_diagonal(two_link)  # Λ, k_D [1/s]
     np.testing.assert_allclose(lam + kd, [50, 20])

@@ -4,25 +4,38 @@
 
 gains in torque units, on the nominal model (continuous joints included: ``e = pin.difference(model, q_d, q)``).
 
-Equal bandwidth
----------------
-The default gains are matched to computed torque, Eq. (8), with Kp = 100 s⁻², Kv = 50 s⁻¹ (the
-paper's gains): K_P = diag(M0(q_home)) Kp, K_D = diag(M0(q_home)) Kv [N·m/rad], [N·m·s/rad]
-(joint i alone, the others held, obeys M0_ii ë + K_D,i ė + K_P,i e = 0, i.e. ë + Kv ė + Kp e = 0).
-This is the classic decentralised tuning; it is equal bandwidth *per joint*, not for the coupled
-arm: on the two-link arm at q_home the modes of M0⁻¹ diag(M0) are 0.53 and 9.47 times the
-per-joint ones. ``PDGravity.matched_gains(model, coupled=True)`` gives K_P = M0(q_home) Kp,
-K_D = M0(q_home) Kv instead, whose linearisation at rest at q_home is exactly CTC's.
+Default gains: the stiffness the control period allows
+-------------------------------------------------------
+Without feed-forward the tracking error on a moving reference is e ≈ −K_P⁻¹ (M q̈_d + C q̇_d + ΔG):
+the whole inertial torque, not only the model error that computed torque, Eq. (8), leaves. So the
+PD must be stiffer than CTC's gains (a PD matched to Kp = 100 s⁻², Kv = 50 s⁻¹ is 1.0–4.6× CTC's worst
+joint on the presets) and its stiffness is chosen from what the sampled loop allows (issue 15):
 
-Period limit
-------------
-The matched damping is a velocity feedback held for one control period: it moves the velocity error
-by dt M0(q)⁻¹ K_D ė per period, and with the coupled inertia of a light wrist (Kinova's along its
-reference: ρ(dt M0⁻¹ K_D) = 2.4 > 2) the sampled loop is unstable and the torque chatters at the
-effort limits. The default gains are therefore scaled by one common factor (the ratio K_P/K_D, hence
-the damping ratio, is kept) so that ρ(dt M0(q)⁻¹ K_D) ≤ 1 over configurations spread over the joint
-ranges (:func:`~hybridctl.controllers.sizing.period_limited`): one period never overshoots the
-velocity error. Gains given explicitly are used as given.
+    K_P = ω_n² m,   K_D = 2 ω_n m   (critically damped per joint),
+    m_j = 1 / max_q (M0(q)⁻¹)_jj    (:func:`~hybridctl.controllers.sizing.effective_inertia`),
+    ω_n  the largest with ρ(dt M0(q)⁻¹ K_D) ≤ :data:`PD_FRACTION` = 0.25 over q spread over the joint
+         ranges (:func:`~hybridctl.controllers.sizing.operating_configurations`).
+
+Why 0.25, half the :data:`~hybridctl.controllers.sizing.PERIOD_FRACTION` the switching layers use: for
+one joint it is ω_n dt = 0.125. The continuous loop m ë + K_D ė + K_P e = 0 opened at the torque has its
+crossover at ω_c = √(2 + √5) ω_n = 2.06 ω_n and a phase margin of atan(2 ω_c / ω_n) = 76.3° = 1.33 rad,
+so it stands a dead time of 1.33 / ω_c = 0.647 / ω_n = 5.2 periods: twice the 2.5 periods of a
+two-period measurement delay plus the zero-order hold (the ``<robot>/delayed`` scenarios). At
+ρ = 0.5 that margin is gone (2.6 periods) and the delayed xArm 7 chatters at 209× CTC's. The
+stiffness term is then far inside the period too: with r = ρ(M0⁻¹ m) ≥ 1 (a diagonal entry of
+M0⁻¹ m reaches 1), ω_n dt r = 0.125 and ρ(dt² M0⁻¹ K_P) = (ω_n dt)² r = 0.125² / r ≤ 1/64.
+
+Measured (2 s, 1 kHz, each preset's default plant, no noise; benchmarks/bench_presets.py): ω_n ≈ 53–89
+rad/s on the six arms, worst-joint L2 0.04–0.54× CTC's at 1.0–2.1× CTC's chattering. On the paper's
+two-link case, which starts 2.3 rad off its reference, the stiffness that wins on the arms (ω_n = 66)
+gives 0.57× CTC's L2 but 28× its chattering (the initial error times K_P); there no period-limited PD
+meets both (ω_n ≤ 18.5 misses the L2, ω_n ≥ 24 the chattering): see examples/README.md.
+
+``bandwidth="ctc"`` gives the former gains instead, matched to computed torque with the given Kp, Kv:
+K_P = diag(M0(q_home)) Kp, K_D = diag(M0(q_home)) Kv (joint i alone obeys ë + Kv ė + Kp e = 0), scaled
+by one common factor so that ρ(dt M0(q)⁻¹ K_D) ≤ 1 (:func:`period_limited_gains`).
+``PDGravity.matched_gains(model, coupled=True)`` gives K_P = M0(q_home) Kp, K_D = M0(q_home) Kv, whose
+linearisation at rest at q_home is exactly CTC's. Gains given explicitly are used as given.
 """
 
 from __future__ import annotations
@@ -33,6 +46,7 @@ import numpy as np
 import pinocchio as pin
 
 from .._validate import as_spd, as_vector, positive
+from ..errors import ParameterError
 from ..models import RobotModel, as_robot_model
 from ..protocol import ControllerBase
 from . import sizing
@@ -45,6 +59,10 @@ from ._common import (
     model_description,
     symmetric_mass_matrix,
 )
+
+#: ρ(dt M0⁻¹ K_D) of the default gains: half of sizing.PERIOD_FRACTION, for a dead-time margin of 5 periods
+#: (module docstring).
+PD_FRACTION = 0.25
 
 
 class PDGravity(ControllerBase):
@@ -63,11 +81,11 @@ class PDGravity(ControllerBase):
         Nominal RobotModel (or pinocchio.Model).
     Kp:
         Stiffness K_P [N·m/rad] (or [N/m]): scalar, (nv,) or symmetric positive definite (nv, nv).
-        Default diag(M0(q_home)) × 100 s⁻² (module docstring: equal bandwidth with CTC), period-limited.
+        Default ω_n² m (module docstring: critically damped at the stiffness the period allows).
     Kv:
-        Damping K_D [N·m·s/rad]: same forms. Default diag(M0(q_home)) × 50 s⁻¹, period-limited.
+        Damping K_D [N·m·s/rad]: same forms. Default 2 ω_n m, with ρ(dt M0⁻¹ K_D) = PD_FRACTION.
     dt:
-        Control period the default gains are limited for [s] (default 1 ms).
+        Control period the default gains are chosen for [s] (default 1 ms).
     """
 
     name = "pd"
@@ -79,7 +97,7 @@ class PDGravity(ControllerBase):
         self.data = self.model.createData()
         n = self.nv = self.model.nv
         if Kp is None or Kv is None:
-            kp_d, kv_d = period_limited_gains(self.robot, *self.matched_gains(self.robot), dt)
+            kp_d, kv_d = period_gains(self.robot, dt)
         self.Kp = as_spd(kp_d if Kp is None else Kp, n, "Kp")
         self.Kv = as_spd(kv_d if Kv is None else Kv, n, "Kv")
         self._last: dict = {}
@@ -128,6 +146,22 @@ class PDGravity(ControllerBase):
                 **model_description(self.robot)}
 
 
+def natural_frequency(robot, dt: float = 1e-3, fraction: float = PD_FRACTION) -> tuple[float, np.ndarray]:
+    """(ω_n [rad/s], m [kg·m²] (nv,)) of the default gains: m_j = 1 / max_q (M0(q)⁻¹)_jj and ω_n the largest
+    with ρ(dt M0(q)⁻¹ 2 ω_n diag(m)) ≤ ``fraction`` over the joint-range configurations (module docstring)."""
+    robot = as_robot_model(robot)
+    dt = positive(dt, "dt")
+    qs = sizing.operating_configurations(robot)
+    m = sizing.effective_inertia(robot, qs)
+    return float(fraction / (2.0 * sizing.coupled_gain_factor(robot, qs, m, dt))), m
+
+
+def period_gains(robot, dt: float = 1e-3) -> tuple[np.ndarray, np.ndarray]:
+    """The default (K_P, K_D) = (ω_n² m, 2 ω_n m), each (nv,) [N·m/rad], [N·m·s/rad] (:func:`natural_frequency`)."""
+    w, m = natural_frequency(robot, dt)
+    return w * w * m, 2.0 * w * m
+
+
 def period_limited_gains(robot, K_P, K_D, dt: float = 1e-3):
     """(K_P, K_D) × f, f ≤ 1 the largest factor with ρ(dt M0(q)⁻¹ K_D) ≤ 1 over the joint ranges (module docstring).
 
@@ -141,18 +175,26 @@ def period_limited_gains(robot, K_P, K_D, dt: float = 1e-3):
 
 
 def make(robot, *, seed: int = 0, Kp=None, Kv=None, KP=None, KD=None, coupled: bool = False, dt=1e-3,
-         **unknown) -> PDGravity:
-    """Registry factory ``"pd"``: PD + gravity matched to the CTC gains Kp, Kv (scalars, default 100, 50),
-    period-limited for the control period ``dt`` (module docstring).
+         bandwidth: str = "period", **unknown) -> PDGravity:
+    """Registry factory ``"pd"``: PD + gravity, critically damped at the stiffness the control period ``dt``
+    allows (``bandwidth="period"``, the default: K_P = ω_n² m, K_D = 2 ω_n m, module docstring; the CTC
+    gains Kp, Kv every controller of a preset gets are then not used), or matched to the CTC gains Kp, Kv
+    (scalars, default 100, 50) and period-limited (``bandwidth="ctc"``, the former default).
 
-    ``KP``, ``KD``: the torque-unit gains themselves (then Kp, Kv must not be given); ``coupled``: see
-    :meth:`PDGravity.matched_gains`. ``seed`` is unused.
+    ``KP``, ``KD``: the torque-unit gains themselves (then Kp, Kv must not be given); ``coupled`` (with
+    ``bandwidth="ctc"``): see :meth:`PDGravity.matched_gains`. ``seed`` is unused.
     """
     check_keywords("pd", make, unknown)
     exclusive("pd", {"Kp": Kp, "Kv": Kv, "coupled": coupled or None, "KP": KP, "KD": KD},
               ("Kp", "Kv", "coupled"), ("KP", "KD"))
+    if bandwidth not in ("period", "ctc"):
+        raise ParameterError(f"pd: bandwidth must be 'period' or 'ctc', got {bandwidth!r}")
     if KP is not None or KD is not None:
         return PDGravity(robot, Kp=KP, Kv=KD)
+    if bandwidth == "period":
+        if coupled:
+            raise ParameterError("pd: coupled=True matches the CTC gains; it needs bandwidth='ctc'")
+        return PDGravity(robot, *period_gains(robot, dt))
     K_P, K_D = PDGravity.matched_gains(robot, CTC_KP if Kp is None else Kp, CTC_KV if Kv is None else Kv,
                                        coupled=coupled)
     return PDGravity(robot, Kp=K_P, Kv=K_D) if coupled else PDGravity(robot, *period_limited_gains(robot, K_P, K_D, dt))
@@ -162,8 +204,9 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, KP=None, KD=None, coupled: b
 make.gain_keywords = ("KP", "KD")
 
 
-#: The terms of its own that ``hybridctl tune`` searches: none (its K_P, K_D are matched to the CTC gains,
-#: which ``--tune-gains`` searches for every controller alike).
+#: The terms of its own that ``hybridctl tune`` searches: none (its default gains follow from the period;
+#: ``--tune-gains`` searches Kp, Kv, which reach it only with ``bandwidth="ctc"``).
 SEARCH_SPACE: dict = {}
 
-__all__ = ["PDGravity", "make", "period_limited_gains", "SEARCH_SPACE"]
+__all__ = ["PDGravity", "make", "period_limited_gains", "period_gains", "natural_frequency", "PD_FRACTION",
+           "SEARCH_SPACE"]

@@ -12,9 +12,16 @@ gives each controller the same budget:
   :data:`hybridctl.controllers.ctc.SEARCH_SPACE` (Kp and the damping ratio Kv / (2 √Kp)); CTC itself is
   then tuned too.
 * **Objective** — on the K training plants (``Scenario.sample(i, seed)``, i < K), each plant's score is
-  the worst joint's L2 of Eq. (35), multiplied by (c / c_max)² when the chattering c = mean |Δτ|/dt exceeds
-  the cap c_max = ``cap`` × that of the default CTC on the same plant; a diverged or failed run scores
-  :data:`PENALTY`. The objective is the median score over the training plants (minimised).
+  the worst joint's L2 of Eq. (35); a diverged or failed run scores :data:`PENALTY`. The objective is the
+  median score over the training plants (minimised).
+* **Chattering cap, a hard constraint** — a trial is feasible only when on *every* training plant the
+  chattering c = mean |Δτ|/dt is at most c_max = ``cap`` × that of the default CTC on the same plant:
+  its constraint value is max over the plants of c / c_max − 1 (≤ 0 feasible; a failed run counts
+  :data:`FAILED_VIOLATION`), given to Optuna's TPE as the trial's constraint (``Trial.set_constraint``,
+  ``constraints_func`` before Optuna 5): infeasible trials are not just penalised, the sampler models
+  them apart, and the tuned point is the best *feasible* trial (the least violating one only when no
+  trial is feasible, flagged ``feasible: false``). The cap is not
+  part of the objective, so an optimum no longer sits on it by trading chattering for error.
 * **Sampler seeds** — each controller is tuned by ``sampler_seeds`` independent TPE studies; the tuned
   parameters are the best training objective over them, and the spread of the studies' results is reported.
 * **Held-out plants** — M plants with indices from :data:`TEST_OFFSET` on (disjoint from every training
@@ -53,6 +60,8 @@ from .errors import CampaignError, HybridCtlError, OptionalDependencyError, Para
 FORMAT = "hybridctl-tune-1"
 #: The score of a diverged or failed run [rad] (far above any tracking error worth having).
 PENALTY = 10.0
+#: The constraint value of a failed run (c / c_max − 1 of a run 1000× over the cap).
+FAILED_VIOLATION = 1e3
 #: Held-out plant j is ``Scenario.sample(TEST_OFFSET + j, seed)``; training plant i is ``sample(i, seed)``.
 TEST_OFFSET = 1_000_000
 #: A tuned value this close (as a fraction of its range) to a bound is flagged.
@@ -173,21 +182,6 @@ def design_cache():
 
 
 # -- one run ----------------------------------------------------------------------------------------------
-def _actual(preset, s: dict):
-    """The perturbed arm of sample ``s`` (as :func:`hybridctl.campaign.run_one` builds it)."""
-    from .perturb import perturb
-
-    kw = {"mass_spread": s["mass_spread"], "com_spread": s["com_spread"], "seed": s["perturb_seed"]}
-    if s["payload"] > 0:
-        kw.update(payload=s["payload"], payload_frame=preset.ee_frame)
-    for key in ("mass_scale", "length_scale"):
-        if s[key] != 1.0:
-            kw[key] = s[key]
-    if s["mass_spread"] == 0 and s["com_spread"] == 0:
-        kw.pop("seed")
-    return perturb(preset.nominal(), load_geometry=False, **kw)
-
-
 def evaluate(task: dict) -> dict:
     """Run one (controller, parameters, plant) case; returns its record (never raises for a bad run).
 
@@ -198,7 +192,7 @@ def evaluate(task: dict) -> dict:
     import warnings
 
     from . import scenarios as sc
-    from .campaign import _experiment
+    from .campaign import _prepare
     from .presets import presets
 
     t0 = time.perf_counter()
@@ -208,7 +202,7 @@ def evaluate(task: dict) -> dict:
     try:
         scen = sc.get(task["scenario"])
         preset = presets[scen.preset]
-        exp = _experiment(preset, scen, _actual(preset, task["sample"]), task["sample"], task)
+        _, exp = _prepare(task, scen, preset)  # the campaign's plant and experiment, built once for both
         with warnings.catch_warnings(), design_cache():
             warnings.simplefilter("ignore")
             ctrl = exp.controller(task["controller"], **keywords(task["point"]))
@@ -227,13 +221,31 @@ def evaluate(task: dict) -> dict:
     return rec
 
 
-def score(rec: dict, cap: float, factor: float) -> float:
-    """A run's score: worst-joint L2 × (c / c_max)² above the cap c_max = ``factor`` × ``cap``; PENALTY if bad."""
+def score(rec: dict, *deprecated) -> float:
+    """A run's score: its worst-joint L2 [rad], or :data:`PENALTY` for a failed or diverged run.
+
+    The chattering cap is a constraint (:func:`violation`), not part of the score; passing the former
+    ``cap, factor`` arguments warns (DeprecationWarning) and changes nothing.
+    """
+    if deprecated:
+        import warnings
+
+        warnings.warn("score(rec, cap, factor) is deprecated: the chattering cap is a hard constraint now, see "
+                      "hybridctl.tune.violation(rec, cap, factor); score(rec) is the plain L2", DeprecationWarning,
+                      stacklevel=2)
     if rec.get("status") != "ok" or not math.isfinite(rec.get("L2w", math.nan)):
         return PENALTY
+    return min(PENALTY, rec["L2w"])
+
+
+def violation(rec: dict, cap: float, factor: float) -> float:
+    """c / c_max − 1 for the cap c_max = ``factor`` × ``cap`` (≤ 0: within it); FAILED_VIOLATION for a failed run."""
+    if rec.get("status") != "ok" or not math.isfinite(rec.get("chattering", math.nan)):
+        return FAILED_VIOLATION
     c_max = factor * cap
-    over = rec["chattering"] / c_max if c_max > 0 else 1.0
-    return min(PENALTY, rec["L2w"] * max(1.0, over) ** 2)
+    if not c_max > 0:
+        return 0.0 if math.isinf(c_max) or rec["chattering"] <= 0 else FAILED_VIOLATION
+    return float(rec["chattering"] / c_max - 1.0)
 
 
 # -- the workers ------------------------------------------------------------------------------------------
@@ -343,19 +355,28 @@ def _import_optuna():
     return optuna
 
 
+def _constraints(trial) -> tuple[float]:
+    """TPE's ``constraints_func`` (Optuna < 5): the chattering-cap violation recorded on the trial (≤ 0 feasible)."""
+    return (float(trial.user_attrs["violation"]),)
+
+
 class _Study:
-    """One TPE study of one controller and sampler seed, asked and told one trial at a time (deterministic)."""
+    """One TPE study of one controller and sampler seed, asked and told one trial at a time (deterministic),
+    the chattering cap a hard constraint (module docstring)."""
 
     def __init__(self, optuna, controller: str, sampler_seed: int, base_seed: int, space: dict, trials: int):
         self.controller, self.sampler_seed, self.space, self.trials = controller, sampler_seed, space, trials
         seed = int(np.random.SeedSequence([base_seed, sampler_seed]).generate_state(1)[0])
         startup = max(1, min(10, trials // 4))
-        sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=startup)
+        # Optuna ≥ 5 takes a trial's constraint from Trial.set_constraint (constraints_func is deprecated there)
+        self._native = hasattr(optuna.trial.Trial, "set_constraint")
+        sampler = optuna.samplers.TPESampler(seed=seed, n_startup_trials=startup,
+                                             **({} if self._native else {"constraints_func": _constraints}))
         self.study = optuna.create_study(direction="minimize", sampler=sampler)
         self.dists = {k: optuna.distributions.FloatDistribution(lo, hi, log=scale == "log")
                       for k, (lo, hi, scale) in space.items()}
         self.trial = None
-        self.history: list = []  # (trial number, point, value)
+        self.history: list = []  # (trial number, point, value, violation)
 
     @property
     def finished(self) -> bool:
@@ -365,13 +386,21 @@ class _Study:
         self.trial = self.study.ask(self.dists)
         return self.trial.number, dict(self.trial.params)
 
-    def tell(self, value: float) -> None:
+    def tell(self, value: float, violation: float) -> None:
+        self.trial.set_user_attr("violation", float(violation))
+        if self._native:
+            self.trial.set_constraint("chattering_cap", float(violation))
         self.study.tell(self.trial, value)
-        self.history.append((self.trial.number, dict(self.trial.params), float(value)))
+        self.history.append((self.trial.number, dict(self.trial.params), float(value), float(violation)))
         self.trial = None
 
-    def best(self) -> tuple[int, dict, float]:
-        return min(self.history, key=lambda h: (h[2], h[0]))
+    def best(self) -> tuple[int, dict, float, float]:
+        """(number, point, objective, violation) of the best feasible trial (violation ≤ 0); with none feasible,
+        of the least violating one."""
+        feasible = [h for h in self.history if h[3] <= 0]
+        if feasible:
+            return min(feasible, key=lambda h: (h[2], h[0]))
+        return min(self.history, key=lambda h: (h[3], h[2], h[0]))
 
 
 def _key(stage, controller, sampler_seed, trial, split, index) -> str:
@@ -477,10 +506,12 @@ class _Run:
             return None
         return {s["index"]: (r["chattering"] if r.get("status") == "ok" else math.inf) for s, r in zip(plants, recs)}
 
-    def objective(self, keys) -> float:
+    def objective(self, keys) -> tuple[float, float]:
+        """(median score, max violation of the cap) of one trial's training runs."""
         caps = self.caps("train")
         recs = [self.records[k] for k in keys]
-        return float(np.median([score(r, caps[r["plant"]], self.cfg["cap"]) for r in recs]))
+        return (float(np.median([score(r) for r in recs])),
+                max(violation(r, caps[r["plant"]], self.cfg["cap"]) for r in recs))
 
     def start_trial(self, st: _Study) -> None:
         number, point = st.ask()
@@ -504,7 +535,7 @@ class _Run:
                     self.start_trial(st)
                     progressed = True
                 elif keys is not None and self.caps("train") is not None and all(k in self.records for k in keys):
-                    st.tell(self.objective(keys))
+                    st.tell(*self.objective(keys))
                     del self.waiting[st]
                     if st.finished:
                         self.need([self.task("tuned", st.controller, "test", s, st.best()[1], st.sampler_seed)
@@ -653,7 +684,7 @@ def held_out(recs: list, caps: dict, factor: float) -> dict:
             "L2w_median": float(np.median(L2w)) if L2w else None, "L2w_worst": float(np.max(L2w)) if L2w else None,
             "chattering_median": float(np.median([r["chattering"] for r in ok])) if ok else None,
             "over_cap": (len(over) + len(recs) - len(ok)) / max(len(recs), 1),
-            "score_median": float(np.median([score(r, caps[r["plant"]], factor) for r in recs])) if recs else None}
+            "score_median": float(np.median([score(r) for r in recs])) if recs else None}
 
 
 def _controller_results(run: _Run, c: str, studies, space: dict, caps_test: dict, caps_train: dict) -> dict:
@@ -663,17 +694,19 @@ def _controller_results(run: _Run, c: str, studies, space: dict, caps_test: dict
     default_test = [run.records[_key("default", c, None, None, "test", s["index"])] for s in run.test]
     seeds = []
     for st in (s for s in studies if s.controller == c):
-        number, point, value = st.best()
+        number, point, value, viol = st.best()
         recs = [run.records[_key("tuned", c, st.sampler_seed, None, "test", s["index"])] for s in run.test]
         seeds.append({"sampler_seed": st.sampler_seed, "trials": len(st.history), "best_trial": number,
                       "point": point, "keywords": keywords(point), "train_objective": value,
+                      "violation": viol, "feasible": viol <= 0,
+                      "feasible_trials": sum(h[3] <= 0 for h in st.history),
                       "edge": edge_flags(point, space), "test": held_out(recs, caps_test, factor),
-                      "objectives": [h[2] for h in st.history]})
-    best = min(seeds, key=lambda s: (s["train_objective"], s["sampler_seed"]))
+                      "objectives": [h[2] for h in st.history], "violations": [h[3] for h in st.history]})
+    best = min(seeds, key=lambda s: (not s["feasible"], s["train_objective"], s["sampler_seed"]))
     medians = [s["test"]["score_median"] for s in seeds]
     return {"space": {k: list(v) for k, v in space.items()},
-            "default": {"train_objective": float(np.median([score(r, caps_train[r["plant"]], factor)
-                                                           for r in default_train])),
+            "default": {"train_objective": float(np.median([score(r) for r in default_train])),
+                        "train_violation": max(violation(r, caps_train[r["plant"]], factor) for r in default_train),
                         "test": held_out(default_test, caps_test, factor)},
             "tuned": best, "seeds": seeds,
             "spread": {"train_objective": [min(s["train_objective"] for s in seeds),
@@ -717,7 +750,9 @@ def table_md(results: dict) -> str:
     lines = [f"# Tuned against default, equal budget: {cfg['scenario']}, {cfg['duration']:g} s",
              "", f"Each controller: {cfg['sampler_seeds']} TPE studies × {cfg['trials']} trials on "
              f"{cfg['train_plants']} training plants, its own terms{gains}; scored on {cfg['test_plants']} held-out "
-             f"plants. L2w = worst joint's L2 [rad]; chattering = mean |Δτ|/dt [N·m/s]; over cap = fraction of "
+             f"plants. Tuned = the best training trial within {cfg['cap']:g}× the default CTC's chattering on every "
+             f"training plant (a hard constraint). "
+             f"L2w = worst joint's L2 [rad]; chattering = mean |Δτ|/dt [N·m/s]; over cap = fraction of "
              f"held-out plants above {cfg['cap']:g}× the default CTC's chattering (or failed); failed trial runs = "
              f"training runs that could not be built or failed (e.g. no P for (17)), scored {PENALTY:g} rad.", "",
              "| controller | parameters | train objective | held-out L2w median | L2w worst | chattering median "
@@ -732,6 +767,8 @@ def table_md(results: dict) -> str:
                      f"{_fmt(d['test']['L2w_worst'])} | {_fmt(d['test']['chattering_median'], '.4g')} | "
                      f"{d['test']['over_cap']:.0%} | {d['test']['diverged']} | — | — | — |")
         params = ", ".join(f"{k}={v:.3g}" for k, v in t["keywords"].items())
+        params += f" ({t['feasible_trials']} of {t['trials']} trials within the cap)" if t["feasible"] else \
+            " (no trial within the cap: the least over it)"
         edge = ", ".join(f"{k} ({v})" for k, v in t["edge"].items()) or "none"
         lo, hi = r["spread"]["test_score_median"]
         lines.append(f"| `{c}` | tuned: {params} | {_fmt(t['train_objective'])} | {_fmt(t['test']['L2w_median'])} | "
@@ -795,8 +832,9 @@ def _plot(results: dict, run: _Run, path: Path) -> None:
         plt.close(fig)
 
 
-__all__ = ["tune", "search_space", "keywords", "edge_flags", "design_cache", "evaluate", "score", "held_out",
-           "summarize", "table_md", "resume_command", "PENALTY", "TEST_OFFSET", "TUNABLE", "DESIGN_STATS"]
+__all__ = ["tune", "search_space", "keywords", "edge_flags", "design_cache", "evaluate", "score", "violation",
+           "held_out", "summarize", "table_md", "resume_command", "PENALTY", "FAILED_VIOLATION", "TEST_OFFSET",
+           "TUNABLE", "DESIGN_STATS"]
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit("use: hybridctl tune --help")

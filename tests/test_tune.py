@@ -85,12 +85,17 @@ def test_keywords_and_edge_flags():
     assert tn.edge_flags({"a": 700.0, "b": 9.7}, space) == {"b": "high"}
 
 
-def test_score_penalises_chattering_above_the_cap_quadratically():
+def test_score_is_the_plain_L2_and_the_cap_a_separate_violation():
     rec = {"status": "ok", "L2w": 0.01, "chattering": 50.0}
-    assert tn.score(rec, cap=10.0, factor=10.0) == 0.01  # under 10 × 10
-    assert tn.score({**rec, "chattering": 300.0}, cap=10.0, factor=10.0) == pytest.approx(0.01 * 9)
-    assert tn.score({**rec, "status": "diverged"}, 10.0, 10.0) == tn.PENALTY
-    assert tn.score({"status": "error"}, 10.0, 10.0) == tn.PENALTY
+    assert tn.score(rec) == 0.01
+    assert tn.score({**rec, "chattering": 300.0}) == 0.01  # no soft penalty any more
+    assert tn.score({**rec, "status": "diverged"}) == tn.PENALTY
+    assert tn.score({"status": "error"}) == tn.PENALTY
+    assert tn.violation(rec, cap=10.0, factor=10.0) == pytest.approx(50 / 100 - 1)  # within 10 × 10
+    assert tn.violation({**rec, "chattering": 300.0}, 10.0, 10.0) == pytest.approx(2.0)
+    assert tn.violation({"status": "error"}, 10.0, 10.0) == tn.FAILED_VIOLATION
+    with pytest.warns(DeprecationWarning, match="hard constraint"):
+        assert tn.score({**rec, "chattering": 300.0}, 10.0, 10.0) == 0.01
 
 
 # -- the machinery ----------------------------------------------------------------------------------------
@@ -129,20 +134,25 @@ def test_tuned_is_the_training_optimum_and_held_out_scores_recompute(study):
     test_caps = {r["plant"]: r["chattering"] for r in recs if r["stage"] == "default" and r["controller"] == "ctc"
                  and r["split"] == "test"}
 
-    def sc(r, caps):
-        if r["status"] != "ok":
-            return tn.PENALTY
-        return min(tn.PENALTY, r["L2w"] * max(1.0, r["chattering"] / (cap * caps[r["plant"]])) ** 2)
+    def sc(r):
+        return tn.PENALTY if r["status"] != "ok" else min(tn.PENALTY, r["L2w"])
+
+    def excess(r, caps):
+        return 1e3 if r["status"] != "ok" else r["chattering"] / (cap * caps[r["plant"]]) - 1
 
     for c, cr in res["controllers"].items():
         for s in cr["seeds"]:
             trial = [r for r in recs if r["stage"] == "trial" and r["controller"] == c
                      and r["sampler_seed"] == s["sampler_seed"]]
-            obj = {t: float(np.median([sc(r, train_caps) for r in trial if r["trial"] == t]))
-                   for t in range(SMALL["trials"])}
+            obj = {t: float(np.median([sc(r) for r in trial if r["trial"] == t])) for t in range(SMALL["trials"])}
+            viol = {t: max(excess(r, train_caps) for r in trial if r["trial"] == t) for t in range(SMALL["trials"])}
             assert [obj[t] for t in range(SMALL["trials"])] == pytest.approx(s["objectives"])
-            assert s["train_objective"] == pytest.approx(min(obj.values()))
-            assert s["best_trial"] == min(obj, key=lambda t: (obj[t], t))
+            assert [viol[t] for t in range(SMALL["trials"])] == pytest.approx(s["violations"])
+            feasible = [t for t in obj if viol[t] <= 0]
+            assert feasible, "the defaults' neighbourhood should hold a trial within 10× CTC's chattering"
+            assert s["feasible"] and s["feasible_trials"] == len(feasible)
+            assert s["train_objective"] == pytest.approx(min(obj[t] for t in feasible))
+            assert s["best_trial"] == min(feasible, key=lambda t: (obj[t], t))
             assert s["edge"] == tn.edge_flags(s["point"], {k: tuple(v) for k, v in cr["space"].items()})
             test = [by[tn._key("tuned", c, s["sampler_seed"], None, "test", j)] for j in res["plants"]["test"]]
             ok = [r for r in test if r["status"] == "ok"]
@@ -151,11 +161,35 @@ def test_tuned_is_the_training_optimum_and_held_out_scores_recompute(study):
                 assert s["test"]["L2w_worst"] == pytest.approx(max(max(r["L2"]) for r in ok))
             over = sum(r["status"] != "ok" or r["chattering"] > cap * test_caps[r["plant"]] for r in test)
             assert s["test"]["over_cap"] == over / len(test)
-        best = min(cr["seeds"], key=lambda s: (s["train_objective"], s["sampler_seed"]))
+        best = min(cr["seeds"], key=lambda s: (not s["feasible"], s["train_objective"], s["sampler_seed"]))
         assert cr["tuned"]["sampler_seed"] == best["sampler_seed"]
         lo, hi = cr["spread"]["test_score_median"]
         assert lo == min(s["test"]["score_median"] for s in cr["seeds"])
         assert hi == max(s["test"]["score_median"] for s in cr["seeds"])
+
+
+def test_the_best_trial_respects_the_chattering_cap_a_hard_constraint(tmp_path):
+    """A tight cap (1.5× CTC's) on smc, whose k spans 1–3000 rad/s²: some trials go over it, and the tuned point
+    is the best of those within it on every training plant, recomputed from the records."""
+    res = tn.tune(tmp_path / "c", robot="two_link", controllers=("smc",), trials=8, train_plants=2, test_plants=1,
+                  sampler_seeds=1, duration=0.2, seed=3, workers=1, cap=1.5, **QUIET)
+    recs = _records(tmp_path / "c")
+    caps = {r["plant"]: r["chattering"] for r in recs if r["stage"] == "default" and r["controller"] == "ctc"
+            and r["split"] == "train"}
+    by_trial: dict = {}
+    for r in recs:
+        if r["stage"] == "trial":
+            by_trial.setdefault(r["trial"], []).append(r)
+    within = {t: all(r["status"] == "ok" and r["chattering"] <= 1.5 * caps[r["plant"]] for r in rs)
+              for t, rs in by_trial.items()}
+    assert not all(within.values()), "the test needs trials over the cap"
+    assert any(within.values()), "the test needs trials within the cap"
+    tuned = res["controllers"]["smc"]["tuned"]
+    assert tuned["feasible"] and within[tuned["best_trial"]]
+    obj = {t: float(np.median([r["L2w"] for r in rs])) for t, rs in by_trial.items()}
+    assert tuned["train_objective"] == pytest.approx(min(obj[t] for t in obj if within[t]))
+    for r in by_trial[tuned["best_trial"]]:
+        assert r["chattering"] <= 1.5 * caps[r["plant"]]
 
 
 def test_a_record_reruns_alone_to_the_same_numbers(study):

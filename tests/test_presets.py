@@ -54,6 +54,29 @@ def test_every_preset_runs_and_hybrid_beats_ctc(name):
     assert ratio.max() < bound, (name, ratio)
 
 
+#: The issue-15 target, on every preset that starts on its reference (2 s, no noise): each controller's
+#: worst-joint L2 at most CTC's and its chattering (mean |Δτ|/dt summed over the joints) at most 3× CTC's.
+#: Measured (examples/README.md): worst L2 ≤ 0.54×, chattering ≤ 2.6× CTC's. The paper's two-link case, which
+#: starts 2.3 rad off its reference, is not in it: there hybrid and slotine_li are 1.04× and 1.05× CTC's
+#: worst joint over 2 s (the transient) and pd 28× CTC's chattering (K_P times the initial error).
+TARGET_CONTROLLERS = ("pd", "smc", "slotine_li", "hybrid")
+
+
+@pytest.mark.parametrize("name", sorted(n for n in MEASURED_WORST_RATIO if n != "two_link"))
+def test_every_default_meets_the_target_against_ctc(name):
+    """Worst-joint L2 ≤ CTC's and chattering ≤ 3× CTC's for every default controller, no clamping (issue 15)."""
+    from hybridctl.metrics import chattering
+
+    exp = presets[name].experiment(0, T=2.0)
+    ctc = exp.run(exp.controller("ctc"))
+    l2, ch = ctc.l2().max(), chattering(ctc.tau, exp.dt).sum()
+    for c in TARGET_CONTROLLERS:
+        r = exp.run(exp.controller(c), on_divergence="return")
+        assert not r.diverged and r.saturation["count"].sum() == 0, (name, c)
+        assert r.l2().max() <= l2, (name, c, r.l2().max() / l2)
+        assert chattering(r.tau, exp.dt).sum() <= 3.0 * ch, (name, c, chattering(r.tau, exp.dt).sum() / ch)
+
+
 @pytest.mark.parametrize("name", sorted(MEASURED_WORST_RATIO))
 def test_perturbation_is_physical_and_payload_adds_gravity(name):
     """Every preset's actual arm has positive masses and valid inertias; its payload increases gravity torque."""

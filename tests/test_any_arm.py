@@ -126,19 +126,34 @@ def test_issue_10_cases_first_try(name):
 
 
 def test_baseline_rules(two_link, panda):
-    """smc: Φ = k dt / PERIOD_FRACTION; pd: ρ(dt M0⁻¹ K_D) ≤ 1 over the configurations; slotine_li: Λ the slow root."""
+    """smc: Φ = k dt / PERIOD_FRACTION; pd and slotine_li: ρ(dt M0⁻¹ K_D) ≤ PERIOD_FRACTION over the configurations;
+    slotine_li: Λ the slow root, Γ from the adaptation bandwidth (recomputed from Pinocchio's gravity regressor)."""
     smc = make("smc", panda)
     np.testing.assert_allclose(smc.phi, smc.k * DT / PERIOD_FRACTION)
     np.testing.assert_allclose(make("smc", panda, dt=2e-3).phi, 2 * smc.phi)
-    for robot in (two_link, panda, presets["kinova"].nominal()):
+    lam_slow, k_fast = (50 - np.sqrt(50**2 - 4 * 100)) / 2, (50 + np.sqrt(50**2 - 4 * 100)) / 2
+    for robot in (two_link, panda, presets["kinova"].nominal(), presets["xarm7"].nominal()):
+        inv = _inverse_inertias(robot, _configs(robot))
         pd = make("pd", robot)
-        rho = max(np.max(np.abs(np.linalg.eigvals(DT * Mi @ pd.Kv)))
-                  for Mi in _inverse_inertias(robot, _configs(robot)))
-        assert rho <= 1.0 + 1e-9, rho
+        rho = max(np.max(np.abs(np.linalg.eigvals(DT * Mi @ pd.Kv))) for Mi in inv)
+        assert rho <= PERIOD_FRACTION + 1e-9, rho
         np.testing.assert_allclose(np.diag(pd.Kp) / np.diag(pd.Kv), 2.0)  # the damping ratio is kept
-    sl = make("slotine_li", two_link)
-    lam_slow = (50 - np.sqrt(50**2 - 4 * 100)) / 2
-    np.testing.assert_allclose(np.diag(sl.Lambda), lam_slow)
+        sl = make("slotine_li", robot)
+        np.testing.assert_allclose(np.diag(sl.Lambda), lam_slow)
+        rho = max(np.max(np.abs(np.linalg.eigvals(DT * Mi @ sl.KD))) for Mi in inv)
+        assert rho <= PERIOD_FRACTION + 1e-9, (robot.name, rho)
+        # the adaptation stiffness Y Γ Yᵀ at rest (Y = Pinocchio's regressor at v = a = 0) has ω_a ≤ 4 k_D,
+        # with equality unless Γ is at its cap
+        m, d = robot.model, robot.model.createData()
+        zero = np.zeros(m.nv)
+        w = max(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(
+            robot.mass_matrix(q), (Y := pin.computeJointTorqueRegressor(m, d, q, zero, zero)) @ sl.Gamma @ Y.T))))
+            for q in hc.controllers.sizing.operating_configurations(robot))
+        gamma = float(sl.Gamma[0, 0])
+        assert np.sqrt(w) <= 4 * k_fast * (1 + 1e-9), (robot.name, np.sqrt(w))
+        assert gamma == hc.controllers.slotine_li.GAMMA or np.isclose(np.sqrt(w), 4 * k_fast, rtol=1e-9)
+    # the light wrists get a smaller Γ than the paper's arm (where the cap holds)
+    assert make("slotine_li", presets["kinova"].nominal()).Gamma[0, 0] < 0.1 < make("slotine_li", two_link).Gamma[0, 0]
 
 
 def test_slotine_li_no_longer_diverges_on_the_paper_case():
@@ -150,17 +165,30 @@ def test_slotine_li_no_longer_diverges_on_the_paper_case():
     assert chattering(sl.tau, DT).sum() <= 3 * chattering(ctc.tau, DT).sum()
 
 
+#: Every shipped scenario of every preset (default, noisy, delayed, heavy, unmodelled, two_link/paper).
+SCENARIOS = sorted(hc.scenarios.scenarios())
+
+
 @pytest.mark.slow
-@pytest.mark.parametrize("preset", sorted(presets))
-def test_every_controller_runs_every_preset(preset):
-    """Every registered controller runs the preset's default scenario (1 s) without divergence, torques finite."""
-    p = presets[preset]
-    exp = p.experiment(0, T=1.0)
-    for name in NAMES:
-        if name == "hybrid_paper" and not p.paper:
-            continue
-        r = exp.run(exp.controller(name), on_divergence="return", progress=False)
-        assert not r.diverged and np.all(np.isfinite(r.tau)), (preset, name)
+@pytest.mark.parametrize("scenario", SCENARIOS)
+def test_every_controller_runs_every_scenario(scenario):
+    """Every registered controller runs every preset scenario (one sampled plant, 0.5 s, the campaign's own run)
+    without divergence: no error, no divergence, torques off the effort limits in ≥ 95 % of the periods and a
+    worst-joint L2 within 10× CTC's on the same plant. (A loop that lost stability to a 2-period measurement
+    delay — slotine_li on xarm7, kinova and z1 before its period-limited K_D and bandwidth-limited Γ — sat at
+    the limits in 78–93 % of the periods, at 10–18× CTC's L2.)"""
+    from hybridctl.campaign import run_one
+
+    scen = hc.scenarios.get(scenario)
+    sample = scen.sample(0, 0)
+    names = [n for n in NAMES if n != "hybrid_paper" or presets[scen.preset].paper]
+    recs = {n: run_one({"scenario": scenario, "controller": n, "sample": sample, "duration": 0.5, "dt": DT})
+            for n in names}
+    ctc = max(recs["ctc"]["L2"])
+    bad = {n: r.get("error") or (r["diverged"], round(r["saturated_fraction"], 3), round(max(r["L2"]) / ctc, 2))
+           for n, r in recs.items()
+           if r["status"] != "ok" or r["saturated_fraction"] > 0.05 or max(r["L2"]) > 10 * ctc}
+    assert not bad, bad
 
 
 # -- any robot -------------------------------------------------------------------------------------------------
@@ -235,3 +263,16 @@ def test_default_disturbance_is_in_proportion_to_each_joints_need(ur5):
     exact = p.experiment(0, actual=nom, T=1.0)
     r = exact.run(exact.controller("ctc"), progress=False)
     assert r.l2()[-1] < 0.05, r.l2()  # wrist 3: 0.97 rad with 5 % of the floored scale
+
+
+def test_a_measurement_model_measures_every_run_alike():
+    """A reused Experiment with sensor noise and delay gives the same run twice (the model restarts at k = 0);
+    before, the second run started with the first run's delay line and noise stream."""
+    from hybridctl.plants import MeasurementModel
+
+    exp = presets["two_link"].experiment(T=0.05)
+    exp = exp.replace(measure=MeasurementModel(exp.nominal.model, 1e-3, 1e-2, 2, seed=5))
+    a = exp.run(exp.controller("ctc"), progress=False)
+    b = exp.run(exp.controller("ctc"), progress=False)
+    np.testing.assert_array_equal(a.q, b.q)
+    np.testing.assert_array_equal(a.tau, b.tau)

@@ -20,9 +20,12 @@ The matched damping is a velocity feedback held for one control period: it moves
 by dt M0(q)⁻¹ K_D ė per period, and with the coupled inertia of a light wrist (Kinova's along its
 reference: ρ(dt M0⁻¹ K_D) = 2.4 > 2) the sampled loop is unstable and the torque chatters at the
 effort limits. The default gains are therefore scaled by one common factor (the ratio K_P/K_D, hence
-the damping ratio, is kept) so that ρ(dt M0(q)⁻¹ K_D) ≤ 1 over configurations spread over the joint
-ranges (:func:`~hybridctl.controllers.sizing.period_limited`): one period never overshoots the
-velocity error. Gains given explicitly are used as given.
+the damping ratio, is kept) so that ρ(dt M0(q)⁻¹ K_D) ≤ 1/2 over configurations spread over the joint
+ranges (:func:`~hybridctl.controllers.sizing.period_limited`, the
+:data:`~hybridctl.controllers.sizing.PERIOD_FRACTION` every default keeps): one period never moves
+more than half the velocity error. At ρ ≤ 1 the loop held without delay, but a measurement delay of
+two periods (the ``<robot>/delayed`` scenarios) made it chatter at the effort limits on xarm7 (624× CTC's
+chattering, 14 % of the periods clamped; issue 10). Gains given explicitly are used as given.
 """
 
 from __future__ import annotations
@@ -129,14 +132,14 @@ class PDGravity(ControllerBase):
 
 
 def period_limited_gains(robot, K_P, K_D, dt: float = 1e-3):
-    """(K_P, K_D) × f, f ≤ 1 the largest factor with ρ(dt M0(q)⁻¹ K_D) ≤ 1 over the joint ranges (module docstring).
+    """(K_P, K_D) × f, f ≤ 1 the largest factor with ρ(dt M0(q)⁻¹ K_D) ≤ 1/2 over the joint ranges (module docstring).
 
     ``K_P``, ``K_D``: (nv,) diagonals [N·m/rad], [N·m·s/rad] (the coupled gains M0 Kp, M0 Kv are not limited).
     """
     robot = as_robot_model(robot)
     qs = sizing.operating_configurations(robot)
     K_D = np.asarray(K_D, dtype=float)
-    factor = sizing.period_limited(robot, qs, K_D, positive(dt, "dt"), fraction=1.0)
+    factor = sizing.period_limited(robot, qs, K_D, positive(dt, "dt"))
     return np.asarray(K_P, dtype=float) * factor, K_D * factor
 
 

@@ -48,15 +48,18 @@ import warnings
 import numpy as np
 import pinocchio as pin
 
-from .._validate import as_spd, as_vector, per_joint
+from .._validate import as_spd, as_vector, per_joint, positive
 from ..errors import ParameterError
 from ..models import RobotModel, as_robot_model
 from ..protocol import ControllerBase
+from . import sizing
 from ._common import CTC_KP, CTC_KV, check_keywords, exclusive, home_inertia_diagonal, model_description
 from .sliding_mode import factor_ctc_gains
 
-#: Default adaptation gain Γ (× I), see :class:`SlotineLi`.
+#: The largest default adaptation gain Γ (× I), see :func:`adaptation_gain`.
 GAMMA = 1.0
+#: The default adaptation loop's bandwidth, in units of the fast CTC root k_D (see :func:`adaptation_gain`).
+ADAPTATION_BANDWIDTH = 4.0
 
 
 def default_factors(Kp=CTC_KP, Kv=CTC_KV) -> tuple[np.ndarray, np.ndarray]:
@@ -116,14 +119,12 @@ class SlotineLi(ControllerBase):
         Λ [1/s]: scalar, (nv,) or symmetric positive definite (nv, nv). Default the slow root
         of p² + 50 p + 100 (≈ 2.09 s⁻¹, module docstring).
     KD:
-        K_D [N·m·s/rad]: same forms, SPD. Default diag(M0(q_home)) × 47.9 s⁻¹ (the fast root).
+        K_D [N·m·s/rad]: same forms, SPD. Default diag(M0(q_home)) × 47.9 s⁻¹ (the fast root),
+        period-limited for 1 ms (:func:`default_damping`).
     Gamma:
         Adaptation gain Γ, (p, p) SPD, (p,) diagonal or a scalar (× I), p = 10 N_b; units
-        [parameter unit]² / (N·m·s) per entry. Default :data:`GAMMA` = 1 (× I), measured, not
-        derived: on every preset started on its reference (2 s, 1 kHz) Γ = 1 keeps the chattering
-        within 2.7× CTC's (Γ = 3: up to 3.9×, Γ = 10: up to 13×), while Γ = 0.1 learns too slowly to
-        beat CTC on Panda (worst joint 4.8× CTC's L2). The law is a sampled one: keep
-        dt² ρ(M⁻¹ Y Γ Yᵀ) ≪ 1.
+        [parameter unit]² / (N·m·s) per entry. Default from the adaptation loop's bandwidth, at most
+        :data:`GAMMA` = 1 (:func:`adaptation_gain`). The law is a sampled one: keep dt² ρ(M⁻¹ Y Γ Yᵀ) ≪ 1.
     theta0:
         θ̂(0), shape (p,). Default the nominal model's :func:`dynamic_parameters`.
     true_params:
@@ -143,8 +144,8 @@ class SlotineLi(ControllerBase):
         n = self.nv = self.model.nv
         lam, kd = default_factors(CTC_KP, CTC_KV)
         self.Lambda = as_spd(lam[0] if Lambda is None else Lambda, n, "Lambda")
-        self.KD = as_spd(kd[0] * home_inertia_diagonal(self.robot) if KD is None else KD, n, "KD")
-        Gamma = GAMMA if Gamma is None else Gamma
+        self.KD = as_spd(default_damping(self.robot, kd) if KD is None else KD, n, "KD")
+        Gamma = adaptation_gain(self.robot) if Gamma is None else Gamma
         self.theta_nominal = dynamic_parameters(self.model)
         p = self.n_params = self.theta_nominal.size
         G = as_spd(Gamma, p, "Gamma")
@@ -253,11 +254,65 @@ class SlotineLi(ControllerBase):
                 **model_description(self.robot)}
 
 
+def adaptation_gain(robot, KD=None, *, reference=None, qs=None, bandwidth=None, cap=GAMMA) -> float:
+    """The default adaptation gain Γ (× I): Γ = min(cap, ω_a² / max ρ(M0⁻¹ Y Yᵀ)), ω_a = ``bandwidth``.
+
+    Linearised about θ̃ = 0, the law's error dynamics are M ṡ = −K_D s + Y θ̃, θ̃̇ = −Γ Yᵀ s, i.e.
+    M s̈ + K_D ṡ + Y Γ Yᵀ s ≈ 0: the adaptation is a stiffness Y Γ Yᵀ on s, with natural frequency
+    ω_a = √ρ(M0⁻¹ Y Γ Yᵀ). Γ sets ω_a to ``bandwidth`` (default 4 k_D ≈ 192 s⁻¹, k_D the fast root of the
+    CTC gains) at the worst sampled state, so that a measurement delay of two 1 ms periods (plus the
+    half-period hold) costs the loop 192 × 2.5e-3 ≈ 0.48 rad of phase at that frequency. Y Yᵀ scales
+    with the arm (parameters of kg·m up to kg·m² and a light wrist's small M): the same Γ is a 192 s⁻¹
+    adaptation on one arm and a 586 s⁻¹ one on another, which a 2-period delay drives unstable (issue
+    10: xarm7, kinova and z1 at Γ = 1). ``cap`` (default :data:`GAMMA` = 1, the former measured default)
+    bounds it where the rule gives more: on the paper's two-link case the rule gives Γ ≈ 385, and its
+    2.3 rad initial error then drives the adaptation to 70× CTC's chattering.
+
+    The states: along ``reference`` (q̇_r = q̇_d, q̈_r = q̈_d on it) when given, else at rest over
+    configurations spread over the joint ranges (``qs``; Y is then the gravity regressor).
+    """
+    robot = as_robot_model(robot)
+    m, d = robot.model, robot.model.createData()
+    if bandwidth is None:
+        bandwidth = ADAPTATION_BANDWIDTH * float(np.max(default_factors(CTC_KP, CTC_KV)[1]))
+    if reference is not None:
+        states = sizing.reference_states(reference)
+    else:
+        zero = np.zeros(m.nv)
+        states = [(q, zero, zero) for q in (sizing.operating_configurations(robot) if qs is None else qs)]
+    worst = 0.0
+    for q, v, a in states:
+        Y = slotine_li_regressor(m, d, q, v, v, a)
+        worst = max(worst, float(np.max(np.abs(np.linalg.eigvals(np.linalg.solve(robot.mass_matrix(q, d), Y @ Y.T))))))
+    return float(cap) if worst <= 0.0 else float(min(cap, bandwidth**2 / worst))
+
+
+def default_damping(robot, kd, *, dt: float = 1e-3, reference=None) -> np.ndarray:
+    """K_D = diag(M0(q_home)) k_D, scaled by one factor ≤ 1 so that ρ(dt M0(q)⁻¹ K_D) ≤ 1/2
+    (:data:`~hybridctl.controllers.sizing.PERIOD_FRACTION`) over the operating configurations (along
+    ``reference`` when given, else spread over the joint ranges), shape (nv, nv).
+
+    Matched to CTC per joint, K_D is a velocity feedback held for one period; on a wrist whose coupled
+    inverse inertia is large (Kinova's ρ(dt M0⁻¹ K_D) = 2.3 along its reference, xarm7's 1.28) it overshoots
+    every period, and a measurement delay of two periods then makes the loop unstable (issue 10). The limit
+    is the one the hybrid's boundary layer and smc's Φ keep (:mod:`hybridctl.controllers.sizing`).
+    """
+    robot = as_robot_model(robot)
+    gain = np.asarray(kd, dtype=float) * home_inertia_diagonal(robot)
+    qs = sizing.operating_configurations(robot, reference)
+    return np.diag(gain * sizing.period_limited(robot, qs, gain, positive(dt, "dt")))
+
+
 def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, KD=None, Gamma=None, theta0=None,
-         true_params=None, **unknown) -> SlotineLi:
-    """Registry factory ``"slotine_li"``: Λ = diag(slow roots), K_D = diag(M0(q_home)) × fast roots of
-    p² + Kv p + Kp (Kp, Kv scalars or (nv,), default 100, 50), or ``Lambda``, ``KD`` given directly
-    (then not with Kp, Kv: both set Λ and K_D). The other keywords are :class:`SlotineLi`'s; ``seed`` is unused.
+         true_params=None, dt=1e-3, reference=None, **unknown) -> SlotineLi:
+    """Registry factory ``"slotine_li"``.
+
+    Defaults, by rule (each docstring has the argument): Λ = diag(slow roots) and k_D = the fast roots of
+    p² + Kv p + Kp (Kp, Kv scalars or (nv,), default 100, 50); K_D = diag(M0(q_home)) k_D, period-limited
+    for the control period ``dt`` (:func:`default_damping`); Γ from the adaptation loop's bandwidth
+    (:func:`adaptation_gain`). ``reference``: size both along this reference instead of over the joint
+    ranges. ``Lambda``, ``KD`` may be given directly (then not with Kp, Kv: both set Λ and K_D), and so
+    may ``Gamma``. The other keywords are :class:`SlotineLi`'s; ``seed`` is unused.
     """
     check_keywords("slotine_li", make, unknown)
     exclusive("slotine_li", {"Kp": Kp, "Kv": Kv, "Lambda": Lambda, "KD": KD}, ("Kp", "Kv"), ("Lambda", "KD"))
@@ -266,7 +321,9 @@ def make(robot, *, seed: int = 0, Kp=None, Kv=None, Lambda=None, KD=None, Gamma=
         n = robot.nv
         lam, kd = default_factors(per_joint(CTC_KP if Kp is None else Kp, n, "Kp"),
                                    per_joint(CTC_KV if Kv is None else Kv, n, "Kv"))
-        Lambda, KD = np.diag(lam), np.diag(kd * home_inertia_diagonal(robot))
+        Lambda, KD = np.diag(lam), default_damping(robot, kd, dt=dt, reference=reference)
+    if Gamma is None:
+        Gamma = adaptation_gain(robot, reference=reference)
     return SlotineLi(robot, Lambda=Lambda, KD=KD, Gamma=Gamma, theta0=theta0, true_params=true_params)
 
 
@@ -280,4 +337,5 @@ make.gain_keywords = ("Lambda", "KD")
 SEARCH_SPACE = {"Gamma": (1e-4, 1000.0, "log")}
 
 __all__ = ["SlotineLi", "slotine_li_regressor", "dynamic_parameters", "make", "default_factors", "GAMMA",
+           "ADAPTATION_BANDWIDTH", "adaptation_gain", "default_damping",
            "SEARCH_SPACE"]

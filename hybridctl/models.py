@@ -513,18 +513,34 @@ def _resolve_source(source) -> _Source:
     return _Source(urdf, pkg, text, None, srdf, bool(loader.has_rotor_parameters), bool(loader.free_flyer))
 
 
-def _home_from_srdf(model: pin.Model, srdf: str, posture: str) -> np.ndarray | None:
+#: Postures taken, in this order, when an SRDF lacks the one asked for.
+HOME_POSTURES = ("home", "default", "ready", "half_sitting", "standing", "neutral", "zero")
+
+
+def _home_from_srdf(model: pin.Model, srdf: str, posture: str = "") -> np.ndarray | None:
+    """The SRDF's ``posture``; else (or when none is asked, ``""``) one of :data:`HOME_POSTURES`, else its first
+    by name. A posture asked for and missing, or a choice among postures none of which is home-like, is warned
+    with the one taken; an SRDF that does not fit the model gives None (neutral), warned: never silent."""
     if not srdf:
         return None
     try:
         pin.loadReferenceConfigurations(model, srdf, False)
-        if posture in model.referenceConfigurations:
-            return np.array(model.referenceConfigurations[posture])
-        if len(model.referenceConfigurations):
-            return np.array(next(iter(model.referenceConfigurations.values())))
-    except Exception:  # an SRDF that does not fit is not fatal: fall back to neutral
+    except (RuntimeError, ValueError, IndexError) as exc:
+        warnings.warn(f"the SRDF {srdf!r} does not fit the model ({exc}); the home posture is the neutral one",
+                      ModelWarning, stacklevel=3)
         return None
-    return None
+    postures = {entry.key(): np.array(entry.data()) for entry in model.referenceConfigurations}
+    if posture in postures:
+        return postures[posture]
+    if not postures:
+        return None
+    name = next((p for p in HOME_POSTURES if p in postures), None)
+    if posture or (name is None and len(postures) > 1):
+        name = name or sorted(postures)[0]
+        asked = f"no posture {posture!r}" if posture else "no home-like posture"
+        warnings.warn(f"the SRDF {srdf!r} has {asked}; the home posture is {name!r} (its postures: "
+                      f"{sorted(postures)})", ModelWarning, stacklevel=3)
+    return postures[name or next(iter(postures))]
 
 
 def _build_full(urdf_path: Path, pkg: list[str], load_geometry: bool):
@@ -549,7 +565,7 @@ def _apply_srdf(full: pin.Model, srdf: str, rotor_parameters: bool) -> np.ndarra
     ``armature = rotorInertia · rotorGearRatio²`` per degree of freedom.
     """
     srdf_file, _, posture = srdf.partition("#")
-    home = _home_from_srdf(full, srdf_file, posture or "half_sitting") if srdf_file else None
+    home = _home_from_srdf(full, srdf_file, posture) if srdf_file else None
     if srdf_file and rotor_parameters:
         try:
             pin.loadRotorParameters(full, srdf_file, False)

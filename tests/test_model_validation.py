@@ -295,3 +295,38 @@ def test_joint_ranges_cases(two_link):
     m.addJoint(1, pin.JointModelFreeFlyer(), pin.SE3.Identity(), "ff")
     lo, hi = hc.models.as_robot_model(m).joint_ranges()
     assert lo.shape == (7,) and np.all(np.isinf(lo[1:])) and np.all(np.isinf(hi[1:]))
+
+
+def test_srdf_without_the_named_posture_takes_a_home_like_one_and_says_which(tmp_path):
+    """An SRDF without the posture asked for: a HOME_POSTURES name if it has one, else its first by name, warned;
+    an SRDF that does not fit the model: neutral, warned (before, every such case fell silently to neutral)."""
+    from hybridctl.errors import ModelWarning
+    from hybridctl.models import _home_from_srdf
+
+    urdf = str(hc.load_model("two_link", load_geometry=False).urdf_path)
+
+    def srdf(states: dict, name: str) -> str:
+        body = "".join(f'<group_state name="{s}" group="arm">'
+                       + "".join(f'<joint name="{j}" value="{v}"/>' for j, v in joints.items()) + "</group_state>"
+                       for s, joints in states.items())
+        path = tmp_path / name
+        path.write_text(f'<?xml version="1.0"?><robot name="two_link"><group name="arm"/>{body}</robot>')
+        return str(path)
+
+    joints = list(pin.buildModelFromUrdf(urdf).names)[1:]
+    two = srdf({"zeta": dict(zip(joints, (0.3, 0.4))), "ready": dict(zip(joints, (0.1, 0.2)))}, "two.srdf")
+    with pytest.warns(ModelWarning, match=r"no posture 'half_sitting'; the home posture is 'ready'"):
+        np.testing.assert_allclose(_home_from_srdf(pin.buildModelFromUrdf(urdf), two, "half_sitting"), [0.1, 0.2])
+    np.testing.assert_allclose(_home_from_srdf(pin.buildModelFromUrdf(urdf), two, "zeta"), [0.3, 0.4])
+    with warnings.catch_warnings():  # none asked for: the home-like one, quietly
+        warnings.simplefilter("error")
+        np.testing.assert_allclose(_home_from_srdf(pin.buildModelFromUrdf(urdf), two, ""), [0.1, 0.2])
+    odd = srdf({"b": dict(zip(joints, (0.5, 0.6))), "a": dict(zip(joints, (0.7, 0.8)))}, "odd.srdf")
+    with pytest.warns(ModelWarning, match=r"the home posture is 'a' \(its postures: \['a', 'b'\]\)"):
+        np.testing.assert_allclose(_home_from_srdf(pin.buildModelFromUrdf(urdf), odd, "half_sitting"), [0.7, 0.8])
+    with pytest.warns(ModelWarning, match=r"no home-like posture; the home posture is 'a'"):
+        np.testing.assert_allclose(_home_from_srdf(pin.buildModelFromUrdf(urdf), odd, ""), [0.7, 0.8])
+    bad = tmp_path / "bad.srdf"
+    bad.write_text("<robot name='x'><group_state name='home' group='arm'><joint name='nope' value='1'/>")
+    with pytest.warns(ModelWarning, match="does not fit the model"):
+        assert _home_from_srdf(pin.buildModelFromUrdf(urdf), str(bad), "home") is None

@@ -55,11 +55,11 @@ FORMAT = "hybridctl-campaign-1"
 def _base(task: dict):
     """(scenario, preset, the record's identity) of a task."""
     from . import scenarios as sc
-    from .presets import presets
+    from .presets import resolve
 
     scen = sc.get(task["scenario"])
     s = task["sample"]
-    return scen, presets[scen.preset], {"sample": s["index"], "controller": task["controller"], "scenario": scen.name,
+    return scen, resolve(scen.preset), {"sample": s["index"], "controller": task["controller"], "scenario": scen.name,
                                         "params": s}
 
 
@@ -606,9 +606,9 @@ def _preflight(robot: str, controller: str, dt: float) -> None:
     """Build ``controller`` once for the preset's nominal arm: it must fit the robot (cached on success)."""
     import warnings
 
-    from .presets import presets
+    from .presets import resolve
 
-    preset = presets[robot]
+    preset = resolve(robot)
     exp = preset.experiment(actual=preset.nominal(), T=dt, dt=dt)  # the nominal as plant: writes nothing
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -620,9 +620,9 @@ def _validate(robot, scenario, controllers, samples, duration, seed, backend, wo
     """Every setting of a campaign, checked before anything is written; returns (scenario, controllers, workers)."""
     from . import scenarios as sc
     from .controllers import NAMES
-    from .presets import presets
+    from .presets import resolve
 
-    preset = presets[robot]  # unknown preset: lists the valid ones
+    preset = resolve(robot)  # neither a preset nor an example-robot-data name: lists the valid ones
     scen = sc.get(scenario, robot)
     if scen.preset != robot:
         raise ParameterError(f"scenario {scen.name!r} is for preset {scen.preset!r}, not {robot!r}")

@@ -194,7 +194,8 @@ def _cmd_run(args) -> int:
 # -- sweep ------------------------------------------------------------------------------------------------
 def _add_sweep(sub) -> None:
     p = sub.add_parser("sweep", help="Monte Carlo campaign: controllers on sampled plants (local or Ray)")
-    p.add_argument("--robot", required=True, help="preset name")
+    p.add_argument("--robot", required=True, help="preset name, or any example-robot-data name (its generic preset: "
+                   "see `hybridctl run --help`)")
     p.add_argument("--scenario", default="default", help="scenario name (default: <robot>/default)")
     p.add_argument("--controllers", default="ctc,hybrid", help="comma-separated controller names")
     p.add_argument("--samples", type=_count, default=20, help="sampled plants (default 20)")
@@ -233,7 +234,8 @@ def _cmd_sweep(args) -> int:
 def _add_tune(sub) -> None:
     p = sub.add_parser("tune", help="an equal tuning budget per controller, scored on held-out plants "
                                     "(needs hybridctl[tune])")
-    p.add_argument("--robot", required=True, help="preset name")
+    p.add_argument("--robot", required=True, help="preset name, or any example-robot-data name (its generic preset: "
+                   "see `hybridctl run --help`)")
     p.add_argument("--controllers", default="smc,slotine_li,hybrid", help="comma-separated controllers to tune "
                    "(default smc,slotine_li,hybrid; the default CTC always runs, for the chattering cap)")
     p.add_argument("--scenario", default="default", help="scenario of the plants (default: <robot>/default)")

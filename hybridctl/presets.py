@@ -357,6 +357,9 @@ class _Registry(Mapping):
         except KeyError:
             raise ModelNotFoundError(f"unknown preset {name!r}; valid presets are {sorted(_PRESETS)}") from None
 
+    def __contains__(self, name) -> bool:
+        return name in _PRESETS
+
     def __iter__(self):
         return iter(sorted(_PRESETS))
 
@@ -524,5 +527,32 @@ def preset_for(robot: str, **options) -> Preset:
         changes["disturbance_kind"] = disturbance
     return dataclasses.replace(p, **changes) if changes else p
 
-__all__ = ["Preset", "presets", "generic_preset", "preset_for", "gripper_joints", "arm_chains", "GRIPPER_PATTERN",
-           "DISTURBANCES"]
+
+@lru_cache(maxsize=16)
+def _generic(name: str) -> Preset:
+    return generic_preset(name)
+
+
+def resolve(robot: str) -> Preset:
+    """The preset of a robot *name*: ``hc.presets[robot]`` where one exists, else the :func:`generic_preset` of
+    the example-robot-data robot ``robot`` with its defaults (built once per process). What ``hybridctl sweep``
+    and the campaign's workers use to turn a scenario's robot name back into a preset.
+
+    Raises
+    ------
+    ModelNotFoundError
+        ``robot`` is neither a preset nor an example-robot-data name (the message lists both); a URDF path is
+        refused too (a campaign names its robot; use ``hc.generic_preset(path)`` and ``Experiment`` in Python).
+    """
+    text = str(robot)
+    if text in _PRESETS:
+        return _PRESETS[text]
+    if Path(text).suffix.lower() in (".urdf", ".xml") or "/" in text:
+        raise ModelNotFoundError(f"robot {text!r}: a campaign takes a preset or an example-robot-data name, not a "
+                                 "URDF path")
+    _check_known(text)
+    return _generic(text)
+
+
+__all__ = ["Preset", "presets", "generic_preset", "preset_for", "resolve", "gripper_joints", "arm_chains",
+           "GRIPPER_PATTERN", "DISTURBANCES"]

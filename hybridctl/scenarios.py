@@ -16,13 +16,14 @@ import dataclasses
 
 import numpy as np
 
-from .errors import ModelNotFoundError
+from .errors import ModelNotFoundError, ParameterError
+from .models import erd_robot_names
 from .plants import (
     MeasurementModel,  # noqa: F401  (its home is plants/; kept here for callers)
     unmodelled_defaults,
     unmodelled_source,
 )
-from .presets import presets
+from .presets import presets, resolve
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,8 +80,8 @@ class Scenario:
                 "length_scale": self.length_scale}
 
 
-def _default(preset) -> Scenario:
-    p = presets[preset]
+def _default(p) -> Scenario:
+    preset = p.name
     if p.paper:
         return Scenario(name=f"{preset}/default", preset=preset, mass_spread=0.2, com_spread=0.0,
                         mass_scale=2.0, length_scale=1.2, torque_limits=False)
@@ -89,20 +90,30 @@ def _default(preset) -> Scenario:
                     payload=(0.0, 2 * payload))
 
 
+def _variants(p) -> dict[str, Scenario]:
+    """The scenarios of one preset ``p``: default, noisy, delayed, heavy and (where every joint has an effort
+    limit to scale them from) unmodelled."""
+    name = p.name
+    base = _default(p)
+    out = {base.name: base,
+           f"{name}/noisy": dataclasses.replace(base, name=f"{name}/noisy", noise_q=1e-4, noise_v=1e-3),
+           f"{name}/delayed": dataclasses.replace(base, name=f"{name}/delayed", delay=2),
+           f"{name}/heavy": dataclasses.replace(base, name=f"{name}/heavy", mass_spread=0.4, disturbance_scale=3.0)}
+    try:
+        spec = unmodelled_defaults(name)
+    except ParameterError:  # a generic robot without effort limits: no rule to scale them from
+        return out
+    # the joint friction, damping and rotor inertia real arms have and no URDF carries; the smooth
+    # friction law of the Pinocchio plant is stiff on light wrists, hence 10 RK4 steps per period
+    out[f"{name}/unmodelled"] = dataclasses.replace(
+        base, name=f"{name}/unmodelled", unmodelled=spec, substeps=10, notes=unmodelled_source(name))
+    return out
+
+
 def _build() -> dict[str, Scenario]:
     out = {}
     for name in presets:
-        base = _default(name)
-        out[base.name] = base
-        out[f"{name}/noisy"] = dataclasses.replace(base, name=f"{name}/noisy", noise_q=1e-4, noise_v=1e-3)
-        out[f"{name}/delayed"] = dataclasses.replace(base, name=f"{name}/delayed", delay=2)
-        out[f"{name}/heavy"] = dataclasses.replace(base, name=f"{name}/heavy", mass_spread=0.4,
-                                                   disturbance_scale=3.0)
-        # the joint friction, damping and rotor inertia real arms have and no URDF carries; the smooth
-        # friction law of the Pinocchio plant is stiff on light wrists, hence 10 RK4 steps per period
-        out[f"{name}/unmodelled"] = dataclasses.replace(
-            base, name=f"{name}/unmodelled", unmodelled=unmodelled_defaults(name), substeps=10,
-            notes=unmodelled_source(name))
+        out.update(_variants(presets[name]))
     out["two_link/paper"] = Scenario(name="two_link/paper", preset="two_link", mass_spread=0.0, com_spread=0.0,
                                      mass_scale=2.0, length_scale=1.2, torque_limits=False)
     return out
@@ -119,12 +130,21 @@ def scenarios() -> dict[str, Scenario]:
 
 
 def get(name: str, robot: str | None = None) -> Scenario:
-    """A scenario by name; a bare variant ("default") is taken for ``robot``. Unknown: lists the valid ones."""
+    """A scenario by name; a bare variant ("default") is taken for ``robot``. Unknown: lists the valid ones.
+
+    A robot that is not a preset but an example-robot-data name (``"ur10/delayed"``) gets the same variants on its
+    generic preset (:func:`hybridctl.presets.resolve`)."""
     all_ = scenarios()
     key = name if "/" in name or robot is None else f"{robot}/{name}"
-    if key not in all_:
-        raise ModelNotFoundError(f"unknown scenario {key!r}; valid scenarios are {sorted(all_)}")
-    return all_[key]
+    if key in all_:
+        return all_[key]
+    owner = key.rpartition("/")[0]
+    if owner and owner not in presets and owner in erd_robot_names():
+        generic = _variants(resolve(owner))
+        if key in generic:
+            return generic[key]
+        all_ = generic
+    raise ModelNotFoundError(f"unknown scenario {key!r}; valid scenarios are {sorted(all_)}")
 
 
 __all__ = ["Scenario", "scenarios", "get", "MeasurementModel"]

@@ -276,3 +276,24 @@ def test_a_measurement_model_measures_every_run_alike():
     b = exp.run(exp.controller("ctc"), progress=False)
     np.testing.assert_array_equal(a.q, b.q)
     np.testing.assert_array_equal(a.tau, b.tau)
+
+
+def test_sweep_takes_any_example_robot_data_name(tmp_path, capsys):
+    """`hybridctl sweep --robot ur10` (no preset): the generic preset's scenarios, run by the campaign's workers."""
+    from hybridctl.presets import resolve
+
+    assert hc.scenarios.get("delayed", "ur10").delay == 2 and hc.scenarios.get("ur10/default").preset == "ur10"
+    assert resolve("ur10") is resolve("ur10") and resolve("ur5") is presets["ur5"]
+    with pytest.raises(hc.ModelNotFoundError, match="unknown scenario 'ur10/paper'.*'ur10/delayed'"):
+        hc.scenarios.get("ur10/paper")
+    with pytest.raises(hc.ModelNotFoundError, match="not a URDF path"):
+        resolve("urdf/two_link.urdf")
+    out = tmp_path / "sweep"
+    assert main(["sweep", "--robot", "ur10", "--scenario", "delayed", "--controllers", "ctc,slotine_li", "--samples",
+                 "2", "--duration", "0.2", "--workers", "2", "--out", str(out)]) == 0
+    recs = [json.loads(line) for line in (out / "samples.jsonl").read_text().splitlines()]
+    assert sorted((r["controller"], r["sample"]) for r in recs) == [("ctc", 0), ("ctc", 1), ("slotine_li", 0),
+                                                                    ("slotine_li", 1)]
+    assert all(r["status"] == "ok" and r["scenario"] == "ur10/delayed" and len(r["L2"]) == 6 for r in recs)
+    assert main(["sweep", "--robot", "no_such_robot", "--out", str(tmp_path / "x")]) == 2
+    assert "any example-robot-data name" in capsys.readouterr().err

@@ -209,7 +209,7 @@ def unmodelled_defaults(robot_name: str) -> dict:
     Parameters
     ----------
     robot_name:
-        A preset name (``hc.presets``).
+        A preset name (``hc.presets``) or an example-robot-data name (its generic preset).
 
     Returns
     -------
@@ -217,9 +217,9 @@ def unmodelled_defaults(robot_name: str) -> dict:
         ``{"damping": [...], "armature": [...], "friction": [...]}``, one float per joint (SI units).
         :func:`unmodelled_source` says where the numbers come from.
     """
-    from ..presets import presets
+    from ..presets import resolve
 
-    robot = presets[robot_name].nominal()
+    robot = resolve(robot_name).nominal()
     nv = robot.nv
     if robot_name == "two_link":
         return {"damping": [0.5] * nv, "armature": [0.01] * nv, "friction": [1.0] * nv}

@@ -24,6 +24,7 @@ is one the controller of Eq. (11) can run. Every error names the link or joint.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import warnings
 from collections.abc import Sequence
@@ -587,6 +588,7 @@ def _reduce(full, geometry, lock_joints: tuple[str, ...], q_lock, home_full, whe
     if q_lock.shape != (full.nq,):
         raise ShapeError(f"q_lock has shape {q_lock.shape}, expected ({full.nq},)")
     ids = [full.getJointId(j) for j in lock_joints]
+    _hide_namesakes(full)
     try:
         if geometry is not None:
             model, geometry = pin.buildReducedModel(full, list(geometry), ids, q_lock)
@@ -594,9 +596,35 @@ def _reduce(full, geometry, lock_joints: tuple[str, ...], q_lock, home_full, whe
             model = pin.buildReducedModel(full, ids, q_lock)
     except (RuntimeError, ValueError, IndexError) as exc:
         raise URDFError(f"Pinocchio could not lock joints {list(lock_joints)} of {where}: {exc}") from exc
+    finally:
+        _restore_namesakes(full)
+    _restore_namesakes(model)
     keep = [full.getJointId(j) for j in list(model.names)[1:]]
     home = np.concatenate([home_full[full.idx_qs[j] : full.idx_qs[j] + full.nqs[j]] for j in keep])
     return model, geometry, q_lock, home
+
+
+#: Appended to a frame's name while it must not match a joint's (see :func:`_hide_namesakes`).
+_NAMESAKE = "\0namesake"
+
+
+def _hide_namesakes(model: pin.Model) -> None:
+    """Rename the link frames whose name another frame has too (so100's link and joint are both "gripper", b1_z1
+    has a link and a fixed joint "gripperStator"): ``buildReducedModel`` looks frames up by name and fails on
+    "Several frames match the filter". :func:`_restore_namesakes` undoes it, in the full model and in the reduced
+    one, so the names the user sees are the URDF's."""
+    count = collections.Counter(f.name for f in model.frames)
+    for i, f in enumerate(model.frames):
+        if count[f.name] > 1 and f.type == pin.FrameType.BODY:
+            f.name += _NAMESAKE
+            model.frames[i] = f
+
+
+def _restore_namesakes(model: pin.Model) -> None:
+    for i, f in enumerate(model.frames):
+        if f.name.endswith(_NAMESAKE):
+            f.name = f.name.removesuffix(_NAMESAKE)
+            model.frames[i] = f
 
 
 def _unlimit(model: pin.Model, joints: Sequence[str], where: str, warn: bool) -> None:

@@ -237,11 +237,17 @@ def test_tiago_perturbs_at_scale_one(tmp_path):
     assert "base_antenna_left_link" in actual.perturbation["links"]
 
 
-def test_pinocchio_exceptions_are_hybridctl_errors():
-    """b1_z1 leg locking (Pinocchio: "Several frames match the filter") and baxter's lock errors."""
-    with pytest.raises(URDFError, match=r"Pinocchio could not lock joints \['FR_hip_joint'\].*Several frames"), \
-            pytest.warns(hc.ModelWarning, match="bolted to the world"):
-        hc.load_model("b1_z1", floating_base="fix", lock_joints=["FR_hip_joint"], load_geometry=False)
+def test_pinocchio_exceptions_are_hybridctl_errors(tmp_path):
+    """A URDF Pinocchio cannot parse, and baxter's lock errors, are HybridCtlErrors."""
+    link = ('<link name="{}"><inertial><mass value="1"/><inertia ixx="1" iyy="1" izz="1" ixy="0" ixz="0" iyz="0"/>'
+            '</inertial></link>')
+    joint = ('<joint name="{}" type="revolute"><parent link="{}"/><child link="{}"/><axis xyz="0 0 1"/>'
+             '<limit lower="-1" upper="1" effort="1" velocity="1"/></joint>')
+    broken = tmp_path / "cycle.urdf"  # well-formed XML, but a cycle a → b → a: no root link (urdfdom refuses it)
+    broken.write_text(f'<robot name="x">{link.format("a")}{link.format("b")}{joint.format("j", "a", "b")}'
+                      f'{joint.format("k", "b", "a")}</robot>')
+    with pytest.raises(URDFError, match="could not build a model from .*cycle.urdf.*not contain a valid URDF"):
+        hc.load_model(str(broken), load_geometry=False)
     with pytest.raises(HybridCtlError, match=r"'l_gripper_r_finger_joint' .* mimics 'l_gripper_l_finger_joint'"):
         hc.load_model("baxter", load_geometry=False)
     followers = ["l_gripper_r_finger_joint", "r_gripper_r_finger_joint"]
@@ -250,6 +256,27 @@ def test_pinocchio_exceptions_are_hybridctl_errors():
     with pytest.raises(hc.ShapeError, match="q_lock has shape"):
         hc.load_model("baxter", lock_joints=followers, q_lock=np.zeros(3), load_geometry=False)
     assert hc.load_model("baxter", lock_joints=followers, load_geometry=False).nv == 17
+
+
+def test_links_named_like_a_joint_or_a_frame_do_not_block_locking():
+    """so100 (link and joint both "gripper") and b1_z1 (link and fixed joint "gripperStator") made Pinocchio's
+    buildReducedModel fail with "Several frames match the filter"; they lock now, the frame names unchanged."""
+    import collections
+
+    with pytest.warns(hc.ModelWarning, match="bolted to the world"):
+        so100 = hc.load_model("so100", floating_base="fix", lock_joints=["gripper"], load_geometry=False)
+    assert so100.nv == 5 and "gripper" not in so100.dof_names
+    assert sorted(str(f.type) for f in so100.model.frames if f.name == "gripper") == ["BODY", "FIXED_JOINT"]
+    with pytest.warns(hc.ModelWarning, match="bolted to the world"):
+        full = hc.load_model("b1_z1", floating_base="fix", load_geometry=False)
+    legs = [j for j in full.dof_names if j[:2] in ("FL", "FR", "RL", "RR")]
+    with pytest.warns(hc.ModelWarning, match="bolted to the world"):
+        arm = hc.load_model("b1_z1", floating_base="fix", lock_joints=legs, load_geometry=False)
+    assert arm.dof_names == [f"joint{i}" for i in range(1, 7)] + ["jointGripper"]
+    assert collections.Counter(f.name for f in arm.model.frames)["gripperStator"] == 2
+    assert not any("\0" in f.name for f in [*arm.model.frames, *full.model.frames])
+    q = arm.q_home
+    np.testing.assert_allclose(arm.mass_matrix(q), arm.mass_matrix(q).T)  # a usable model
 
 
 # -- helpers ----------------------------------------------------------------------------------------

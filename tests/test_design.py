@@ -332,15 +332,16 @@ def test_design_returns_verified_P_or_raises(scale, gamma, mu, objective):
 
 @pytest.mark.parametrize("n", [6, 7])
 def test_generic_n_design(n, capsys):
-    """n = 6, 7, D = [0; I], E_a = [I, 2I], E_b = I, coupled Q: both objectives verified within seconds."""
+    """n = 6, 7, D = [0; I], E_a = [I, 2I], E_b = I, coupled Q: both objectives verified (the solve time is printed;
+    it is measured in benchmarks/bench_design.py, not asserted: a timing bound flaked on the loaded CI machine)."""
     params = generic(n)
     for objective in hd.OBJECTIVES:
         t0 = time.perf_counter()
         d = hd.design_hinf(**params, gamma=PAPER_GAMMA, objective=objective)
         wall = time.perf_counter() - t0
         with capsys.disabled():
-            print(f"\n  n={n} {objective}: solve_time {d.solve_time:.3f} s, residual {d.residual:.3g}")
-        assert wall < 5.0
+            print(f"\n  n={n} {objective}: solve_time {d.solve_time:.3f} s (wall {wall:.3f} s), "
+                  f"residual {d.residual:.3g}")
         Kp, Kv = np.diag(params["Kp"]), np.diag(params["Kv"])
         A0, B0 = a0b0(Kp, Kv)
         hand = hand_lhs(

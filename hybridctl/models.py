@@ -24,6 +24,7 @@ is one the controller of Eq. (11) can run. Every error names the link or joint.
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import warnings
 from collections.abc import Sequence
@@ -513,18 +514,34 @@ def _resolve_source(source) -> _Source:
     return _Source(urdf, pkg, text, None, srdf, bool(loader.has_rotor_parameters), bool(loader.free_flyer))
 
 
-def _home_from_srdf(model: pin.Model, srdf: str, posture: str) -> np.ndarray | None:
+#: Postures taken, in this order, when an SRDF lacks the one asked for.
+HOME_POSTURES = ("home", "default", "ready", "half_sitting", "standing", "neutral", "zero")
+
+
+def _home_from_srdf(model: pin.Model, srdf: str, posture: str = "") -> np.ndarray | None:
+    """The SRDF's ``posture``; else (or when none is asked, ``""``) one of :data:`HOME_POSTURES`, else its first
+    by name. A posture asked for and missing, or a choice among postures none of which is home-like, is warned
+    with the one taken; an SRDF that does not fit the model gives None (neutral), warned: never silent."""
     if not srdf:
         return None
     try:
         pin.loadReferenceConfigurations(model, srdf, False)
-        if posture in model.referenceConfigurations:
-            return np.array(model.referenceConfigurations[posture])
-        if len(model.referenceConfigurations):
-            return np.array(next(iter(model.referenceConfigurations.values())))
-    except Exception:  # an SRDF that does not fit is not fatal: fall back to neutral
+    except (RuntimeError, ValueError, IndexError) as exc:
+        warnings.warn(f"the SRDF {srdf!r} does not fit the model ({exc}); the home posture is the neutral one",
+                      ModelWarning, stacklevel=3)
         return None
-    return None
+    postures = {entry.key(): np.array(entry.data()) for entry in model.referenceConfigurations}
+    if posture in postures:
+        return postures[posture]
+    if not postures:
+        return None
+    name = next((p for p in HOME_POSTURES if p in postures), None)
+    if posture or (name is None and len(postures) > 1):
+        name = name or sorted(postures)[0]
+        asked = f"no posture {posture!r}" if posture else "no home-like posture"
+        warnings.warn(f"the SRDF {srdf!r} has {asked}; the home posture is {name!r} (its postures: "
+                      f"{sorted(postures)})", ModelWarning, stacklevel=3)
+    return postures[name or next(iter(postures))]
 
 
 def _build_full(urdf_path: Path, pkg: list[str], load_geometry: bool):
@@ -549,7 +566,7 @@ def _apply_srdf(full: pin.Model, srdf: str, rotor_parameters: bool) -> np.ndarra
     ``armature = rotorInertia · rotorGearRatio²`` per degree of freedom.
     """
     srdf_file, _, posture = srdf.partition("#")
-    home = _home_from_srdf(full, srdf_file, posture or "half_sitting") if srdf_file else None
+    home = _home_from_srdf(full, srdf_file, posture) if srdf_file else None
     if srdf_file and rotor_parameters:
         try:
             pin.loadRotorParameters(full, srdf_file, False)
@@ -571,6 +588,7 @@ def _reduce(full, geometry, lock_joints: tuple[str, ...], q_lock, home_full, whe
     if q_lock.shape != (full.nq,):
         raise ShapeError(f"q_lock has shape {q_lock.shape}, expected ({full.nq},)")
     ids = [full.getJointId(j) for j in lock_joints]
+    _hide_namesakes(full)
     try:
         if geometry is not None:
             model, geometry = pin.buildReducedModel(full, list(geometry), ids, q_lock)
@@ -578,9 +596,35 @@ def _reduce(full, geometry, lock_joints: tuple[str, ...], q_lock, home_full, whe
             model = pin.buildReducedModel(full, ids, q_lock)
     except (RuntimeError, ValueError, IndexError) as exc:
         raise URDFError(f"Pinocchio could not lock joints {list(lock_joints)} of {where}: {exc}") from exc
+    finally:
+        _restore_namesakes(full)
+    _restore_namesakes(model)
     keep = [full.getJointId(j) for j in list(model.names)[1:]]
     home = np.concatenate([home_full[full.idx_qs[j] : full.idx_qs[j] + full.nqs[j]] for j in keep])
     return model, geometry, q_lock, home
+
+
+#: Appended to a frame's name while it must not match a joint's (see :func:`_hide_namesakes`).
+_NAMESAKE = "\0namesake"
+
+
+def _hide_namesakes(model: pin.Model) -> None:
+    """Rename the link frames whose name another frame has too (so100's link and joint are both "gripper", b1_z1
+    has a link and a fixed joint "gripperStator"): ``buildReducedModel`` looks frames up by name and fails on
+    "Several frames match the filter". :func:`_restore_namesakes` undoes it, in the full model and in the reduced
+    one, so the names the user sees are the URDF's."""
+    count = collections.Counter(f.name for f in model.frames)
+    for i, f in enumerate(model.frames):
+        if count[f.name] > 1 and f.type == pin.FrameType.BODY:
+            f.name += _NAMESAKE
+            model.frames[i] = f
+
+
+def _restore_namesakes(model: pin.Model) -> None:
+    for i, f in enumerate(model.frames):
+        if f.name.endswith(_NAMESAKE):
+            f.name = f.name.removesuffix(_NAMESAKE)
+            model.frames[i] = f
 
 
 def _unlimit(model: pin.Model, joints: Sequence[str], where: str, warn: bool) -> None:

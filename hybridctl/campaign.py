@@ -39,6 +39,7 @@ from pathlib import Path
 
 import numpy as np
 
+from . import campaign_certificate as _cc
 from . import plants
 from ._io import NO_SPACE, atomic_open, atomic_write, dumps, os_error, write_json
 from ._settings import check_horizon, seed_value, workers_value
@@ -77,6 +78,8 @@ def _prepare(task: dict, scen, p):
         kw["length_scale"] = s["length_scale"]
     if s["mass_spread"] == 0 and s["com_spread"] == 0:
         kw.pop("seed")
+    if s.get("sampling") in ("certified", "spread"):  # one factor per body, as the certificate models it
+        kw = _cc.perturbation(p.nominal(), s)
     actual = perturb(p.nominal(), load_geometry=False, **kw)
     return actual, _experiment(p, scen, actual, s, task)
 
@@ -120,6 +123,8 @@ def run_one(task: dict) -> dict:
         r = exp.run(ctrl, on_divergence="return", progress=False, max_velocity=task.get("max_velocity", 1e3),
                     meta={"sample": task["sample"]["index"]})
         _record(rec, r, task["dt"], actual)
+        if task.get("certificate"):
+            _cc.check(rec, r, task, actual, exp)
     except Exception as exc:  # noqa: BLE001 - recorded (see _error)
         _error(rec, exc)
     rec["wall_time"] = time.perf_counter() - t0
@@ -216,11 +221,13 @@ def _run_lockstep(tasks: list) -> list:
                 progress=False, meta=[{**exp.meta, "sample": tasks[j]["sample"]["index"]} for j, _, exp in ready])
         except Exception:  # noqa: BLE001 - e.g. a plant kind that cannot be batched: the runs one by one
             return [run_one(t) for t in tasks]
-        for (j, actual, _), r in zip(ready, results):
+        for (j, actual, exp), r in zip(ready, results):
             if isinstance(r, Exception):
                 _error(recs[j], r)
             else:
                 _record(recs[j], r, tasks[j]["dt"], actual)
+                if tasks[j].get("certificate"):
+                    _certified_check(recs[j], r, tasks[j], actual, exp)
     share = (time.perf_counter() - t0) / len(tasks)
     for rec in recs:
         rec["wall_time"] = share
@@ -253,7 +260,16 @@ def _experiment(preset, scen, actual, sample: dict, task: dict):
     if scen.noise_q or scen.noise_v or scen.delay:
         changes["measure"] = MeasurementModel(actual.model, scen.noise_q, scen.noise_v, scen.delay,
                                               sample["noise_seed"])
-    return exp.replace(**changes) if changes else exp
+    exp = exp.replace(**changes) if changes else exp
+    return _cc.apply(exp, task) if task.get("certificate") else exp
+
+
+def _certified_check(rec: dict, r, task: dict, actual, exp) -> None:
+    """The certificate's fields of a lockstep run (an error in the check is the run's error, as in run_one)."""
+    try:
+        _cc.check(rec, r, task, actual, exp)
+    except Exception as exc:  # noqa: BLE001 - recorded (see _error)
+        _error(rec, exc)
 
 
 def rerun(record: dict, *, duration: float, dt: float = 1e-3):
@@ -377,7 +393,8 @@ def _ray(tasks, address: str | None, workers: int):
 
 # -- the output folder: one writer, records exactly once ---------------------------------------------------
 LOCK_NAME = ".lock"
-OUTPUTS = ("samples.jsonl", "campaign.json", "summary.json", "table.md", "boxplots.png")
+OUTPUTS = ("samples.jsonl", "campaign.json", "summary.json", "table.md", "boxplots.png", _cc.CERTIFICATE_FILE,
+           _cc.PLOT_FILE)
 
 
 class _FolderLock:
@@ -592,6 +609,8 @@ def resume_command(cfg: dict, out) -> str:
                      f"--controllers {shlex.quote(','.join(cfg['controllers']))}", f"--samples {cfg['samples']}",
                      f"--duration {cfg['duration']!r}", f"--seed {cfg['seed']}", f"--dt {cfg['dt']!r}",
                      *([f"--plant {shlex.quote(cfg['plant'])}"] if cfg.get("plant") else []),
+                     *([f"--certificate {shlex.quote(str(Path(out) / _cc.CERTIFICATE_FILE))}",
+                        f"--sample-from {cfg['certificate']['sample_from']}"] if cfg.get("certificate") else []),
                      f"--out {shlex.quote(str(out))}", "--resume"])
 
 
@@ -657,10 +676,13 @@ def _validate(robot, scenario, controllers, samples, duration, seed, backend, wo
 def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, duration: float = 5.0,
           seed: int = 0, scenario: str = "default", backend: str = "local", workers: int | None = None,
           address: str | None = None, dt: float = 1e-3, force: bool = False, resume: bool = False,
-          progress: bool | None = None, plant: str | None = None, log=print) -> dict:
+          progress: bool | None = None, plant: str | None = None, certificate=None, spread=None,
+          sample_from: str = "certified", log=print) -> dict:
     """Run a campaign (module docstring); returns the summary dict.
 
     ``plant`` overrides the scenario's simulator (a key of :data:`hybridctl.plants.REGISTRY`).
+    ``certificate`` ("auto", a file of ``hybridctl certify --out`` or a Certificate), with ``spread`` (for
+    "auto") and ``sample_from``: check (24) on every sample (:mod:`hybridctl.campaign_certificate`).
 
     Every setting is checked before anything is written (ParameterError, CampaignError). One process
     at a time writes a folder (a lock; a second one gets CampaignError naming the first's PID). Each
@@ -675,6 +697,13 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
     cfg = _config(robot, scen.name, controllers, samples, duration, seed, dt)
     if plant != "pinocchio":
         cfg["plant"] = plant
+    certified = None
+    if certificate is not None:
+        certified = _cc.prepare(robot, controllers, certificate, spread=spread, sample_from=sample_from,
+                                duration=duration, log=log)
+        cfg["certificate"] = certified.config()
+    elif spread is not None:
+        raise ParameterError(f"--spread {spread!r} is for --certificate auto")
     out = Path(out)
     _FolderLock(out).check_free()  # a folder another sweep is writing: say so first, whatever else it holds
     _inspect(out, cfg, resume, force)  # refuse before anything is written ...
@@ -687,7 +716,7 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
         if address:
             _check_reachable(address)
     try:
-        return _locked(out, cfg, scen, resume, force, backend, workers, address, progress, log)
+        return _locked(out, cfg, scen, resume, force, backend, workers, address, progress, log, certified)
     except KeyboardInterrupt as exc:  # while starting or finishing: say how to go on when there is something to resume
         if str(exc) or not (out / "campaign.json").is_file():
             raise
@@ -699,7 +728,8 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
                                 f"{out / 'samples.jsonl'}; continue with: {resume_command(cfg, out)}") from None
 
 
-def _locked(out: Path, cfg: dict, scen, resume, force, backend, workers, address, progress, log) -> dict:
+def _locked(out: Path, cfg: dict, scen, resume, force, backend, workers, address, progress, log,
+            certified=None) -> dict:
     """The campaign under the folder lock: prepare the folder, run what is not yet recorded, finish."""
     samples, controllers, seed, duration, dt = (cfg["samples"], cfg["controllers"], cfg["seed"], cfg["duration"],
                                                 cfg["dt"])
@@ -716,6 +746,11 @@ def _locked(out: Path, cfg: dict, scen, resume, force, backend, workers, address
             log(f"resuming: {len(done)} of {samples * len(controllers)} runs already done")
         tasks = [{"scenario": scen.name, "controller": c, "sample": scen.sample(i, seed), "duration": duration,
                   "dt": dt, "plant": plant} for i in range(samples) for c in controllers if (i, c) not in done]
+        if certified is not None:
+            certified.cert.save(out / _cc.CERTIFICATE_FILE)
+            data = certified.task_data()
+            for t in tasks:
+                t.update(sample=certified.sample(scen, t["sample"]["index"], seed), certificate=data)
         return _execute(out, cfg, tasks, backend, workers, address, progress, log)
 
 
@@ -775,6 +810,12 @@ def _finish(out: Path, cfg: dict, backend, workers, wall: float, n_new: int, log
     controllers, samples = cfg["controllers"], cfg["samples"]
     recs = list(_read(out / "samples.jsonl"))
     summary = summarize(recs, controllers, samples)
+    if cfg.get("certificate"):
+        from .certify import load_certificate
+
+        cert = load_certificate(out / _cc.CERTIFICATE_FILE)
+        summary["certificate"] = _cc.summarize(recs, cert, cfg["certificate"]["sample_from"])
+        _cc.write_plot(recs, summary["certificate"], out / _cc.PLOT_FILE)
     write_json(out / "summary.json", summary, what="the campaign summary")
     atomic_write(out / "table.md", table_md(summary, cfg), what="the campaign table")
     _boxplots(recs, controllers, out / "boxplots.png")
@@ -861,6 +902,8 @@ def table_md(summary: dict, cfg: dict) -> str:
                      f"{s['max_abs_error_median']:.3g} / {s['max_abs_error_worst']:.3g} | "
                      f"{s['rms_torque_median']:.4g} | "
                      f"{s['chattering_median']:.4g} | {counts} | {s['saturated_fraction']:.0%} |")
+    if summary.get("certificate"):
+        lines += _cc.table_lines(summary["certificate"])
     if not summary.get("complete", True):
         lines += ["", f"**Incomplete**: {summary.get('runs')} of {cfg['samples'] * len(cfg['controllers'])} runs."]
     if summary.get("errors"):

@@ -70,19 +70,27 @@ reports which of these a run meets and checks (24) with β's computable part x(0
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from . import design as _design
+from ._io import write_json
 from ._validate import as_matrix, as_spd, count, positive
-from .errors import FrameNotFoundError, InfeasibleDesign, ParameterError, ShapeError
+from .errors import FrameNotFoundError, InfeasibleDesign, ModelMismatchError, ParameterError, ShapeError
 from .models import as_robot_model
 
 __all__ = ["Spread", "Box", "Cover", "Certificate", "certify", "cover_bounds", "structure", "check_run",
-           "lmi17_residual", "COVERS", "WEIGHTS"]
+           "lmi17_residual", "load_certificate", "in_certified_set", "plant_perturbation", "COVERS", "WEIGHTS",
+           "FORMAT"]
+
+FORMAT = "hybridctl-certificate-1"
+"""The ``format`` tag of a certificate file (:meth:`Certificate.save`)."""
 
 COVERS = ("bound", "sampled")
 """How the bounds b, c are obtained (module docstring)."""
@@ -603,6 +611,8 @@ class Certificate:
     closest: tuple
     nominal: object = dataclasses.field(repr=False, default=None)
     solve_time: float = 0.0
+    horizon: float | None = None
+    nv: int | None = None
 
     def lmi_params(self) -> dict:
         """Keywords of (17) (``hybridctl.design`` / :func:`lmi17_residual`) for this certificate."""
@@ -619,6 +629,30 @@ class Certificate:
     def report(self) -> str:
         """A human-readable report."""
         return _report(self)
+
+    def to_dict(self) -> dict:
+        """Strict-JSON form (floats exact: JSON keeps the shortest repr; ±inf/nan tagged), nominal excluded."""
+        return _encode_certificate(self)
+
+    @classmethod
+    def from_dict(cls, data: dict, nominal=None) -> Certificate:
+        """The certificate of :meth:`to_dict` (every array and float bit-identical); ``nominal``: its RobotModel."""
+        return _decode_certificate(data, nominal)
+
+    def save(self, path) -> Path:
+        """Write :meth:`to_dict` to ``path`` as JSON, atomically; returns the path."""
+        return write_json(path, self.to_dict(), what="the certificate")
+
+    @classmethod
+    def load(cls, path, nominal=None) -> Certificate:
+        """Read a certificate written by :meth:`save` (``hybridctl certify --out``)."""
+        return load_certificate(path, nominal)
+
+    def fingerprint(self) -> str:
+        """SHA-256 (first 16 hex digits) of :meth:`to_dict` without the solve time: identifies the certificate."""
+        d = self.to_dict()
+        d.pop("solve_time", None)
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def certify(nominal, spread: Spread, reference, gains=(100.0, 20.0), *, box: Box = Box(), horizon: float = 10.0,
@@ -683,7 +717,7 @@ def certify(nominal, spread: Spread, reference, gains=(100.0, 20.0), *, box: Box
         fraction, cov, best = _largest_fraction(coverer, Kp, Kv, lmi, positive(tol, "tol"))
         closest = tuple(_closest(coverer, full, g, n, lmi, tol) for g in [gains, *try_gains])
     return _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, full, best, closest,
-                        time.perf_counter() - t0)
+                        time.perf_counter() - t0, horizon=float(horizon))
 
 
 def _gains(gains, n):
@@ -716,9 +750,10 @@ def _closest(coverer, full: Cover, gains, n, lmi, tol) -> dict:
             "rho": None if best is None else best["rho"]}
 
 
-def _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, full, best, closest, dt):
+def _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, full, best, closest, dt,
+                 horizon=None):
     common = dict(robot=robot.name, spread=spread, box=box, Kp=Kp, Kv=Kv, Q=Q, R=R, xi=xi, mu=mu, zeta=zeta,
-                  full_cover=full, closest=closest, nominal=robot)
+                  full_cover=full, closest=closest, nominal=robot, horizon=horizon, nv=robot.nv)
     if best is None:
         return Certificate(certified_spread=spread.scaled(0.0), certified=False, fraction=0.0, gamma=None,
                            scale=None, eps=None, D=None, Ea=None, Eb=None, P=None, residual=None, rho=None,
@@ -761,6 +796,194 @@ def _report(c: Certificate) -> str:
         rho = "" if g["rho"] is None else f", rho = {g['rho']:.3g}"
         lines.append(f"  gains Kp = {g['Kp'][0]:g}, Kv = {g['Kv'][0]:g}: largest fraction {g['fraction']:.3g}{rho}")
     return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------------
+# JSON form of a certificate (exact round trip)
+# --------------------------------------------------------------------------------------------------
+
+_ARRAYS = ("Kp", "Kv", "Q", "R", "D", "Ea", "Eb", "P")
+
+
+def _f(x):
+    """A float for strict JSON: finite floats as they are (json writes the shortest repr, read back exactly)."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else {"float": repr(x)}
+
+
+def _unf(x):
+    if isinstance(x, dict):
+        return float(x["float"])
+    return None if x is None else float(x)
+
+
+def _cover_dict(c: Cover | None):
+    if c is None:
+        return None
+    d = {f.name: getattr(c, f.name) for f in dataclasses.fields(Cover)}
+    d["spread"] = dataclasses.asdict(c.spread)
+    d["T"] = np.asarray(c.T, float).tolist()
+    for k in ("b", "c", "bound_b", "bound_c", "sampled_b", "sampled_c", "euclid_b", "euclid_c", "min_eig", "safety"):
+        d[k] = _f(d[k])
+    return d
+
+
+def _cover_from(d):
+    if d is None:
+        return None
+    d = dict(d)
+    d["spread"] = _spread_from(d["spread"])
+    d["T"] = np.array(d["T"], dtype=float)
+    for k in ("b", "c", "bound_b", "bound_c", "sampled_b", "sampled_c", "euclid_b", "euclid_c", "min_eig", "safety"):
+        d[k] = _unf(d[k])
+    return Cover(**d)
+
+
+def _spread_from(d) -> Spread:
+    return Spread(**{**d, "payload_com": tuple(d["payload_com"])})
+
+
+def _encode_certificate(c: Certificate) -> dict:
+    out = {"format": FORMAT, "robot": c.robot, "nv": c.nv, "horizon": _f(c.horizon),
+           "spread": dataclasses.asdict(c.spread), "certified_spread": dataclasses.asdict(c.certified_spread),
+           "certified": bool(c.certified), "fraction": _f(c.fraction), "box": dataclasses.asdict(c.box)}
+    for k in ("gamma", "xi", "mu", "zeta", "scale", "eps", "residual", "rho", "solve_time"):
+        out[k] = _f(getattr(c, k))
+    for k in _ARRAYS:
+        a = getattr(c, k)
+        out[k] = None if a is None else np.asarray(a, float).tolist()
+    out["cover"], out["full_cover"] = _cover_dict(c.cover), _cover_dict(c.full_cover)
+    out["closest"] = [dict(g) for g in c.closest]
+    return out
+
+
+def _decode_certificate(data, nominal=None) -> Certificate:
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        got = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise ParameterError(f"not a hybridctl certificate (format {got!r}, expected {FORMAT!r})")
+    try:
+        kw = {k: _unf(data[k]) for k in ("gamma", "xi", "mu", "zeta", "scale", "eps", "residual", "rho", "solve_time",
+                                          "fraction", "horizon")}
+        kw.update({k: None if data[k] is None else np.array(data[k], dtype=float) for k in _ARRAYS})
+        kw.update(robot=str(data["robot"]), nv=None if data["nv"] is None else int(data["nv"]),
+                  spread=_spread_from(data["spread"]), certified_spread=_spread_from(data["certified_spread"]),
+                  certified=bool(data["certified"]), box=Box(**data["box"]), cover=_cover_from(data["cover"]),
+                  full_cover=_cover_from(data["full_cover"]), closest=tuple(dict(g) for g in data["closest"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ParameterError(f"certificate data is incomplete or malformed ({type(exc).__name__}: {exc})") from None
+    if nominal is not None:
+        robot = as_robot_model(nominal)
+        if robot.nv != kw["nv"]:
+            raise ModelMismatchError(f"the certificate is for {kw['robot']!r} with nv={kw['nv']}, the model "
+                                     f"{robot.name!r} has nv={robot.nv}")
+        nominal = robot
+    return Certificate(nominal=nominal, **kw)
+
+
+def load_certificate(path, nominal=None) -> Certificate:
+    """A :class:`Certificate` from a JSON file written by :meth:`Certificate.save` (``hybridctl certify --out``).
+
+    ``nominal`` (the RobotModel it was computed for) is needed by :func:`check_run`; its nv is checked.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ParameterError(f"cannot read the certificate file {str(path)!r}: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise ParameterError(f"the certificate file {str(path)!r} is not JSON: {exc}") from None
+    try:
+        return _decode_certificate(data, nominal)
+    except ParameterError as exc:
+        raise ParameterError(f"{str(path)!r}: {exc}") from None
+
+
+# --------------------------------------------------------------------------------------------------
+# Plants of the certified set: sampling and membership
+# --------------------------------------------------------------------------------------------------
+
+
+def plant_perturbation(nominal, spread: Spread, seed: int, payload: float = 0.0) -> dict:
+    """Keywords of :func:`hybridctl.perturb` for one plant of ``spread``'s parameter set, as certify models it.
+
+    Per Pinocchio body j (a joint's links merged) one mass factor s_j ~ U(1 − σ, 1 + σ) and one CoM shift
+    d_j ~ U(−δ, δ)³ in the joint frame (draws of ``np.random.default_rng(seed)``: s then d): every URDF
+    link of body j gets the factor s_j and the shift R_lᵀ d_j in its own frame (R_l the link's rotation in
+    the joint frame), so the merged body is the nominal one scaled by s_j and translated by d_j, i.e.
+    ``Inertia(s m, c + d, s I_c)``, the model of :func:`certify` (``perturb``'s own ``mass_spread`` draws one
+    factor per *link*, which for a body of several links is outside that model). ``payload`` [kg] in
+    [0, spread.payload] at ``spread.payload_frame``.
+    """
+    robot = as_robot_model(nominal)
+    m = robot.model
+    rng = np.random.default_rng(int(seed))
+    nb = m.njoints - 1
+    s = 1.0 + spread.mass * rng.uniform(-1.0, 1.0, nb)
+    d = spread.com * rng.uniform(-1.0, 1.0, (nb, 3))
+    mass, shift = {}, {}
+    for fr in m.frames:
+        if fr.type != pin.FrameType.BODY or fr.parentJoint == 0:
+            continue
+        j = fr.parentJoint
+        mass[fr.name] = float(s[j - 1])
+        shift[fr.name] = [float(x) for x in fr.placement.rotation.T @ d[j - 1]]
+    kw: dict = {"mass_scale": mass, "com_shift": shift}
+    if payload < 0 or payload > spread.payload * (1 + 1e-12):
+        raise ParameterError(f"payload {payload!r} kg is outside the spread's 0-{spread.payload:g} kg")
+    if payload > 0:
+        kw.update(payload=float(payload), payload_frame=spread.payload_frame, payload_com=tuple(spread.payload_com),
+                  payload_radius=_PAYLOAD_RADIUS)
+    return kw
+
+
+def _body_in_set(A: pin.Inertia, N: pin.Inertia, sp: Spread, tol: float) -> str | None:
+    """Why actual body inertia A is not Inertia(s m, c + d, s I_c) with |s − 1| ≤ σ, |d_a| ≤ δ (None: it is)."""
+    m0 = N.mass
+    if m0 <= 0:
+        return None if abs(A.mass) <= tol and np.abs(A.inertia).max() <= tol else "a massless body gained mass"
+    s = A.mass / m0
+    if abs(s - 1.0) > sp.mass * (1 + tol) + tol:
+        return f"mass factor {s:.6g} outside 1 ± {sp.mass:.4g}"
+    d = np.asarray(A.lever) - np.asarray(N.lever)
+    if np.abs(d).max() > sp.com * (1 + tol) + 1e-12:
+        return f"CoM shift {np.abs(d).max():.4g} m outside ±{sp.com:.4g} m"
+    scale = max(np.abs(N.inertia).max(), 1e-12)
+    if np.abs(A.inertia - s * N.inertia).max() > 1e-6 * scale + tol:
+        return "its rotational inertia about the CoM is not s times the nominal one (links scaled apart)"
+    return None
+
+
+def in_certified_set(cert: Certificate, actual, *, payload: float = 0.0, tol: float = 1e-9) -> tuple[bool, str]:
+    """Whether ``actual``'s inertial parameters lie in the certified set (``cert.certified_spread`` around the nominal).
+
+    Body by body (Pinocchio bodies, links merged), from the actual model itself: with the known ``payload``
+    [kg] removed from its body, the body must be the nominal one with mass factor |s − 1| ≤ σ, CoM shift
+    |d_a| ≤ δ in the joint frame and rotational inertia about the CoM s·I_c (the set :func:`certify` covers);
+    payload ≤ m_p. Returns (inside, reason) with reason "" when inside, else the first body that is not.
+    """
+    if cert.nominal is None:
+        raise ParameterError("the certificate has no nominal model (load it with nominal=...)")
+    nom, act = as_robot_model(cert.nominal).model, as_robot_model(actual).model
+    if act.njoints != nom.njoints:
+        raise ModelMismatchError(f"the actual arm has {act.njoints - 1} bodies, the certificate's "
+                                 f"{nom.njoints - 1}")
+    sp = cert.certified_spread
+    if payload > sp.payload * (1 + tol) + tol:
+        return False, f"payload {payload:.4g} kg above the certified {sp.payload:.4g} kg"
+    pj, pp = None, None
+    if payload > 0:
+        param = _Param(as_robot_model(cert.nominal), dataclasses.replace(sp, payload=max(sp.payload, payload)))
+        pj, pp = param.payload_joint, param.payload_pi
+    for j in range(1, nom.njoints):
+        pa = act.inertias[j].toDynamicParameters()
+        if j == pj:
+            pa = pa - payload * pp
+        why = _body_in_set(pin.Inertia.FromDynamicParameters(pa), nom.inertias[j], sp, tol)
+        if why is not None:
+            return False, f"body {nom.names[j]}: {why}"
+    return True, ""
 
 
 # --------------------------------------------------------------------------------------------------

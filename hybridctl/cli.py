@@ -210,6 +210,16 @@ def _add_sweep(sub) -> None:
     g.add_argument("--force", action="store_true", help="overwrite an existing output folder")
     g.add_argument("--resume", action="store_true", help="continue an incomplete campaign in --out (repairs a cut "
                    "last line, runs again the runs that failed with an error)")
+    c = p.add_argument_group("certificate (Theorem 1, inequality (24) checked on every sample)")
+    c.add_argument("--certificate", nargs="?", const="auto", default=None, metavar="FILE|auto",
+                   help="certify once (auto, the default of a bare --certificate) or load a file of `hybridctl "
+                        "certify --out`; the hybrid runs with its P, every run starts on the reference, and each "
+                        "sample records lhs, rhs, lhs/rhs, holds, in_box, premises, covered, in_certified_set")
+    c.add_argument("--spread", default=None, help="with --certificate auto: mass=0.2,com=0.005,payload=1.2@frame "
+                                                  "(default: the preset's)")
+    c.add_argument("--sample-from", choices=("certified", "spread", "scenario"), default="certified",
+                   help="plants drawn inside the certified set (default), from the whole asked spread, or the "
+                        "scenario's own (samples outside the certified set are marked)")
     p.set_defaults(func=_cmd_sweep)
 
 
@@ -221,7 +231,8 @@ def _cmd_sweep(args) -> int:
     summary = sweep(args.out, robot=args.robot, controllers=controllers, samples=args.samples,
                     duration=args.duration, seed=args.seed, scenario=args.scenario, backend=args.backend,
                     workers=args.workers, address=args.address, dt=args.dt, force=args.force, resume=args.resume,
-                    plant=args.plant)
+                    plant=args.plant, certificate=args.certificate, spread=args.spread,
+                    sample_from=args.sample_from)
     if summary["errors"]:
         print(f"hybridctl sweep: {summary['errors']} of {summary['runs']} runs failed with an error (the first: "
               f"{summary['first_error']}); --resume runs them again", file=sys.stderr)
@@ -373,6 +384,10 @@ def _add_certify(sub) -> None:
                    help="bound: exact over the parameter box (default); sampled: sampled plants")
     p.add_argument("--states", type=int, default=25, help="sampled states (default 25)")
     p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--horizon", type=_positive_float, default=None, help="horizon of the covered reference [s] "
+                   "(default: the preset's T)")
+    p.add_argument("--out", default=None, metavar="FILE.json", help="also write the certificate as JSON (P exact), "
+                   "for `hybridctl sweep --certificate FILE`")
     p.set_defaults(func=_cmd_certify)
 
 
@@ -390,9 +405,12 @@ def _cmd_certify(args) -> int:
     except ValueError:
         raise ParameterError(f"--box {args.box!r}: expected two numbers E,EDOT, e.g. 0.05,0.5") from None
     gains = (preset.Kp if args.kp is None else args.kp, preset.Kv if args.kv is None else args.kv)
-    cert = certify(nominal, spread, preset.reference(nominal), gains, box=Box(e, edot), horizon=preset.T,
-                   cover=args.cover, states=args.states, seed=args.seed)
+    cert = certify(nominal, spread, preset.reference(nominal), gains, box=Box(e, edot),
+                   horizon=preset.T if args.horizon is None else args.horizon, cover=args.cover, states=args.states,
+                   seed=args.seed)
     print(cert.report())
+    if args.out:
+        print(f"wrote {cert.save(args.out)}")
     return 0 if cert.certified else 1
 
 

@@ -4,6 +4,8 @@
   torques over time (the layout of the paper's Figs. 3–4: one column per joint for n ≤ 3,
   joints overlaid for larger n).
 * :func:`plot_parts`: τ and its named parts (τ0, u_n, u_h, u_s, u_w) per joint, and ‖W‖_F.
+* :func:`plot_certificate`: a certified campaign's guaranteed bound of (24) against the measured
+  ∫‖x‖²_Q dt per sample (log-log, the line y = x; covered and not covered samples marked apart).
 
 Every figure is written atomically (:func:`save_figure`): a failed write leaves the old file or none.
 """
@@ -151,4 +153,39 @@ def plot_comparison(results: dict, path, *, title: str | None = None) -> Path:
     return _save(fig, path, title)
 
 
-__all__ = ["plot_tracking", "plot_parts", "plot_comparison", "save_figure", "switching"]
+def plot_certificate(points, path, *, rho: float | None = None, title: str | None = None) -> Path:
+    """Guaranteed bound against measured value of (24), one point per sample; returns the path.
+
+    Parameters
+    ----------
+    points:
+        ``(rhs, lhs, covered)`` per sample: the bound ρ²∫‖M0⁻¹τ_d‖²dt + x(0)ᵀPx(0), the measured
+        ∫xᵀQx dt, and whether the run met every checkable premise (filled) or not (open marker).
+    path:
+        The PNG to write (atomically).
+    rho:
+        The certificate's ρ, shown in the title.
+    """
+    pts = [(float(r), float(lv), bool(c)) for r, lv, c in points]
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    pos = [v for r, lv, _ in pts for v in (r, lv) if v > 0 and np.isfinite(v)]
+    lo, hi = (min(pos) / 3, max(pos) * 3) if pos else (1e-3, 1.0)
+    ax.plot([lo, hi], [lo, hi], "k--", lw=1, label="lhs = rhs (above: (24) violated)")
+    for flag, style in ((True, dict(marker="o", color="C0", label="covered (premises held)")),
+                        (False, dict(marker="o", mfc="none", color="C3", label="not covered"))):
+        xs = [max(r, lo) for r, lv, c in pts if c is flag]
+        ys = [max(lv, lo) for r, lv, c in pts if c is flag]
+        ax.plot(xs, ys, ls="none", ms=6, **style)
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(lo, hi)
+    ax.set_xlabel("guaranteed: ρ² ∫‖M0⁻¹τ_d‖² dt + x(0)ᵀPx(0)")
+    ax.set_ylabel("measured: ∫ xᵀQx dt")
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend(loc="upper left", fontsize=8)
+    rho_txt = "" if rho is None else f", ρ = {rho:.4g}"
+    return _save(fig, path, title or f"H∞ bound (24) per sample{rho_txt}")
+
+
+__all__ = ["plot_tracking", "plot_parts", "plot_comparison", "plot_certificate", "save_figure", "switching"]

@@ -384,30 +384,119 @@ def _absm(A: np.ndarray) -> np.ndarray:
     return (V * np.abs(w)) @ V.T
 
 
+_THETAS = (0.25, 0.5, 1.0, 2.0, 4.0)
+"""Young-inequality weights tried by :func:`_translation_bounds` (t_j = θ·√3δ/|c_j|; each gives a proven bound)."""
+
+
+def _translation_bounds(param: _Param, spread: Spread, theta: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""Parameter vectors Δπ_lo, Δπ_hi with Y_M Δπ_lo ⪯ ΔM ⪯ Y_M Δπ_hi over the mass × CoM box (payload excluded).
+
+    Proof. Body j's spatial inertia (Pinocchio's, about its joint origin) with mass factor s, CoM c0 + d and
+    rotational inertia about the CoM s·I_c is 𝕀(s, d) = s (m0 GᵀG + diag(0, I_c)) with G = [I₃, −(c0 + d)^]
+    (3 × 6; ^ the cross-product matrix), and its contribution to M(q) is J_jᵀ 𝕀 J_j (J_j its 6 × n Jacobian),
+    monotone in 𝕀 for the Loewner order. Write G = G0 − H, H = [0, d^]. For any t > 0,
+    ±(G0ᵀH + HᵀG0) ⪯ t G0ᵀG0 + t⁻¹ HᵀH (expand (√t G0 ∓ H/√t)ᵀ(…) ⪰ 0), and HᵀH = diag(0, |d|²I − ddᵀ) ⪯
+    3δ² diag(0, I₃) on the box |d_a| ≤ δ; hence, for 0 < t < 1,
+
+        (1 − t) G0ᵀG0 − (1/t − 1) 3δ² diag(0, I₃)  ⪯  GᵀG  ⪯  (1 + t) G0ᵀG0 + (1 + 1/t) 3δ² diag(0, I₃).
+
+    The bracket m0 GᵀG + diag(0, I_c) is ⪰ 0, so with s ∈ [1 − σ, 1 + σ] the bounds multiply by 1 − σ and
+    1 + σ. Both sides are spatial inertias of "bodies" with the nominal CoM c0: mass (1 ∓ t) m0 and
+    rotational inertia about the CoM I_c ∓ k I₃ (k = (1/t − 1) or (1 + 1/t) times 3 m0 δ²), i.e. parameter
+    vectors π(·) that the (linear) regressor maps to J_jᵀ(·)J_j exactly, non-physical (I_c − kI may be
+    indefinite) as they may be. Summed over bodies, Y_M(π_lo − π0) ⪯ ΔM ⪯ Y_M(π_hi − π0) for every plant
+    of the box and every t_j ∈ (0, 1) chosen per body, here t_j = θ √3 δ / max(|c0_j|, √3 δ) (the weight
+    that balances the cross term m|c0||d| against m|c0|² and m|d|²), capped at 0.9.
+
+    Unlike the generators' triangle bound (|N_i| of each indefinite CoM generator, the absolute value
+    over its eigenvalues), this keeps the body's inertia positive: on the Panda the hand body's CoM
+    generators alone made the lower bound of M0^{-1/2}ΔM M0^{-1/2} reach −0.77 and the sum cross −1.
+    """
+    lo, hi = np.zeros_like(param.pi0), np.zeros_like(param.pi0)
+    s_lo, s_hi, delta = 1.0 - spread.mass, 1.0 + spread.mass, spread.com
+    for j in range(1, param.nb + 1):
+        sl = slice(10 * (j - 1), 10 * j)
+        I = pin.Inertia.FromDynamicParameters(param.pi0[sl])
+        m0, c0, Ic = I.mass, np.asarray(I.lever), np.asarray(I.inertia)
+        if m0 <= 0:
+            continue
+        k0 = 3.0 * m0 * delta**2
+        t = min(0.9, theta * math.sqrt(3.0) * delta / max(np.linalg.norm(c0), math.sqrt(3.0) * delta)) if delta else 0.0
+        k_lo = (1.0 / t - 1.0) * k0 if t else 0.0
+        k_hi = (1.0 + 1.0 / t) * k0 if t else 0.0
+        diag = np.zeros(10)
+        diag[[4, 6, 9]] = 1.0  # I_c ± k I₃ moves the diagonal of the inertia about the origin by ± k
+        lo[sl] = s_lo * (pin.Inertia((1 - t) * m0, c0, Ic).toDynamicParameters() - k_lo * diag) - param.pi0[sl]
+        hi[sl] = s_hi * (pin.Inertia((1 + t) * m0, c0, Ic).toDynamicParameters() + k_hi * diag) - param.pi0[sl]
+    return lo, hi
+
+
+def _eigen_range(sd: _StateData, param: _Param, spread: Spread, k: int, cM, hM, translations) -> tuple[float, float]:
+    """Proven [l, u] ∋ every eigenvalue of S = M0^{-1/2}ΔM M0^{-1/2} at state k over the parameter box: the
+    best of the generators' Loewner bound and the translation bounds (:func:`_translation_bounds`)."""
+    N, Mhi = sd.N[k], sd.Mhi[k]
+    dMc = N @ cM
+    rad = sum(r * _absm(N[:, :, i]) for i, r in enumerate(hM) if r > 0) if np.any(hM > 0) else 0 * dMc
+    lo = np.linalg.eigvalsh(Mhi @ (dMc - rad) @ Mhi).min()
+    hi = np.linalg.eigvalsh(Mhi @ (dMc + rad) @ Mhi).max()
+    pay = [i for i, (kind, _) in enumerate(param.kinds) if kind == "payload"]
+    up_pay = sum(spread.payload * N[:, :, i] for i in pay) if pay else 0.0  # N_p ⪰ 0, coefficient in [0, m_p]
+    for dlo, dhi in translations:
+        lo = max(lo, np.linalg.eigvalsh(Mhi @ (sd.YM[k] @ dlo) @ Mhi).min())
+        hi = min(hi, np.linalg.eigvalsh(Mhi @ (sd.YM[k] @ dhi + up_pay) @ Mhi).max())
+    return float(lo), float(hi)
+
+
 def _bounds_exact(sd: _StateData, param: _Param, spread: Spread, T: np.ndarray) -> tuple[float, float, float]:
     """(b, c, min eigenvalue of S) exact over the parameter box at the sampled states (module docstring)."""
     centre, half = param.ranges(spread)
     cM, hM = np.where(param.for_M, centre, 0.0), np.where(param.for_M, half, 0.0)
     cC, hC = np.where(param.for_C, centre, 0.0), np.where(param.for_C, half, 0.0)
+    translations = [_translation_bounds(param, spread, th) for th in _THETAS]
+    groups = _vertex_groups(param)
     Ti = np.linalg.inv(T)
     b = c = 0.0
     lmin = math.inf
     for k in range(len(sd.M0)):
-        N, K, Mhi, Mh = sd.N[k], sd.K[k], sd.Mhi[k], sd.Mh[k]
-        dMc = N @ cM
-        rad = sum(r * _absm(N[:, :, i]) for i, r in enumerate(hM) if r > 0) if np.any(hM > 0) else 0 * dMc
-        lo = np.linalg.eigvalsh(Mhi @ (dMc - rad) @ Mhi).min()
-        hi = np.linalg.eigvalsh(Mhi @ (dMc + rad) @ Mhi).max()
+        K, Mhi, Mh = sd.K[k], sd.Mhi[k], sd.Mh[k]
+        lo, hi = _eigen_range(sd, param, spread, k, cM, hM, translations)
         lmin = min(lmin, lo)
         if lo <= -1.0:
             return math.inf, math.inf, lmin
         z = max(abs(lo) / (1 + lo), abs(hi) / (1 + hi))
         tm, mt = np.linalg.norm(T @ Mhi, 2), np.linalg.norm(Mh @ Ti, 2)
         b = max(b, z * tm * mt)
-        cc = np.linalg.norm(Mhi @ (K @ cC) @ Ti, 2) + sum(
-            r * np.linalg.norm(Mhi @ K[:, :, i] @ Ti, 2) for i, r in enumerate(hC) if r > 0)
-        c = max(c, tm / (1 + lo) * cc)
+        c = max(c, tm / (1 + lo) * _coriolis_bound(Mhi @ np.moveaxis(K, 2, 0) @ Ti, cC, hC, groups))
     return b, c, lmin
+
+
+def _vertex_groups(param: _Param) -> list:
+    """Generator index groups of ΔC bounded jointly by their box's vertices: the mass factors with the payload
+    (if at most 2¹⁰ vertices), each body's three CoM axes; every other generator alone."""
+    kinds = param.kinds
+    joint = [i for i, (k, _) in enumerate(kinds) if k in ("mass", "payload")]
+    groups = [joint] if len(joint) <= 10 else [[i] for i in joint]
+    for j in range(1, param.nb + 1):
+        groups.append([i for i, (k, jj) in enumerate(kinds) if k == "com" and jj == j])
+    groups += [[i] for i, (k, _) in enumerate(kinds) if k == "com2"]
+    return [g for g in groups if g]
+
+
+def _coriolis_bound(G: np.ndarray, centre: np.ndarray, half: np.ndarray, groups: list) -> float:
+    """max ‖Σ_i p_i G_i‖₂ over the box |p_i − centre_i| ≤ half_i, bounded above by
+    Σ_groups max over the group's vertices ‖G_centre·[first group] + Σ_{i∈g} ±half_i G_i‖₂: the norm is convex,
+    so over each group's box its maximum is at a vertex, and the triangle inequality splits the groups."""
+    total, base = 0.0, np.tensordot(centre, G, axes=1)
+    for g in groups:
+        g = [i for i in g if half[i] > 0]
+        if not g:
+            continue
+        H = G[g] * half[g][:, None, None]
+        signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * len(g), indexing="ij")).reshape(len(g), -1).T
+        mats = np.tensordot(signs, H, axes=1) + base  # the centre goes with the first group only
+        total += float(np.linalg.norm(mats, 2, axis=(1, 2)).max())
+        base = 0.0 * base
+    return total + float(np.linalg.norm(base, 2))
 
 
 def _unit_plants(param: _Param, plants: int, rng) -> tuple[list[dict], int, bool]:

@@ -177,3 +177,57 @@ def test_bad_certificate_inputs_are_one_line_errors(cert, tmp_path, capsys):
     rc, err = _run(base + ["--controllers", "hybrid", "--certificate", str(tmp_path / "missing.json")], capsys)
     assert rc == 2 and "missing.json" in err
     assert not (tmp_path / "o").exists()  # nothing written
+
+
+def _loewner_gap(upper, lower):
+    """Smallest eigenvalue of upper − lower (≥ 0 when lower ⪯ upper)."""
+    d = upper - lower
+    return float(np.linalg.eigvalsh(0.5 * (d + d.T)).min())
+
+
+def test_translation_bound_brackets_crba_of_perturbed_panda_plants():
+    """Y_M Δπ_lo ⪯ M_actual − M0 ⪯ Y_M Δπ_hi (+ payload) for Panda plants written as URDFs and read by crba, at
+    random states, for every Young weight θ: the proof of the CoM bound, checked against Pinocchio's crba."""
+    from hybridctl.certify import _THETAS, _Param, _regressors, _translation_bounds
+
+    panda = hc.presets["panda"]
+    nom = panda.nominal()
+    sp = Spread(mass=0.2, com=0.005)
+    param = _Param(nom, sp)
+    bounds = [_translation_bounds(param, sp, th) for th in _THETAS]
+    m = nom.model.copy()
+    m.gravity.linear[:] = 0.0  # the regressor's acceleration columns are M's columns only without gravity
+    d = m.createData()
+    rng = np.random.default_rng(3)
+    acts = [hc.perturb(nom, load_geometry=False, **plant_perturbation(nom, sp, seed)) for seed in range(4)]
+    for _ in range(5):
+        q = rng.uniform(m.lowerPositionLimit, m.upperPositionLimit)
+        YM, _ = _regressors(m, d, q, np.zeros(m.nv))
+        M0 = nom.mass_matrix(q)
+        for act in acts:
+            dM = act.mass_matrix(q) - M0
+            for lo, hi in bounds:
+                assert _loewner_gap(dM, YM @ lo) >= -1e-9
+                assert _loewner_gap(YM @ hi, dM) >= -1e-9
+    # vertices of the box (every factor and shift at ±), through the regressor
+    for _ in range(20):
+        u = {"mass": rng.choice([-1.0, 1.0], param.nb), "com": rng.choice([-1.0, 1.0], (param.nb, 3)),
+             "payload": 0.0}
+        q = rng.uniform(m.lowerPositionLimit, m.upperPositionLimit)
+        YM, _ = _regressors(m, d, q, np.zeros(m.nv))
+        dM = YM @ param.sample(sp, u)
+        for lo, hi in bounds:
+            assert _loewner_gap(dM, YM @ lo) >= -1e-9 and _loewner_gap(YM @ hi, dM) >= -1e-9
+
+
+def test_panda_exact_bound_is_finite_and_above_every_sampled_plant():
+    """Panda's preset spread: the exact bounds b, c are finite (before: the CoM generators sent them to inf),
+    every covered M stays positive definite, and the bounds are ≥ the sampled maxima over vertex and interior plants."""
+    from hybridctl.certify import cover_bounds
+
+    panda = hc.presets["panda"]
+    nom = panda.nominal()
+    cov = cover_bounds(nom, Spread.from_preset(panda), panda.reference(nom), horizon=panda.T, states=8, plants=40,
+                       cover="bound")
+    assert np.isfinite(cov.bound_b) and np.isfinite(cov.bound_c) and cov.min_eig > -1
+    assert cov.bound_b >= cov.sampled_b > 0 and cov.bound_c >= cov.sampled_c > 0

@@ -272,10 +272,17 @@ def _certified_check(rec: dict, r, task: dict, actual, exp) -> None:
         _error(rec, exc)
 
 
-def rerun(record: dict, *, duration: float, dt: float = 1e-3):
-    """Re-run one line of samples.jsonl alone; returns its record (the same numbers, wall time aside)."""
-    return run_one({"scenario": record["scenario"], "controller": record["controller"], "sample": record["params"],
-                    "duration": duration, "dt": dt})
+def rerun(record: dict, *, duration: float, dt: float = 1e-3, certificate=None):
+    """Re-run one line of samples.jsonl alone; returns its record (the same numbers, wall time aside).
+
+    ``certificate``: the campaign's :class:`~hybridctl.certify.Certificate` (``<out>/certificate.json``) for a
+    record of ``sweep --certificate`` (its plant is in the record; its hybrid controller and checks need it).
+    """
+    task = {"scenario": record["scenario"], "controller": record["controller"], "sample": record["params"],
+            "duration": duration, "dt": dt}
+    if certificate is not None:
+        task["certificate"] = _cc.CertifiedCampaign(certificate).task_data()
+    return run_one(task)
 
 
 # -- backends ---------------------------------------------------------------------------------------------

@@ -24,7 +24,8 @@ fraction × the asked spread: one mass factor and one CoM shift per Pinocchio bo
 the certified fraction are marked); ``"scenario"`` keeps the scenario's own plants (e.g. the paper's 2×/1.2×
 two-link arm), marked the same way. The scenario's loop conditions (disturbance, noise, delay, torque limits)
 always stay. The summary counts covered samples, how many of them hold and their largest lhs/rhs, and the
-same among the samples not covered; ``certificate.png`` plots rhs against lhs per sample.
+same among the samples not covered; ``certificate.png`` plots rhs against lhs per sample. What is guaranteed and
+under which premises: docs/design.md#110-a-certified-bound-next-to-a-monte-carlo-campaign-sweep---certificate.
 """
 
 from __future__ import annotations

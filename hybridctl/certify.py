@@ -46,14 +46,21 @@ at the frame. Then ΔM = Σ_i p_i N_i(q) + O(δ²) exactly, with generators N_i 
 each CoM axis (its linear part, |p| ≤ (1+σ)δ) and the six entries of the CoM's second moment
 (|p| ≤ 2(1+σ) m_j δ²), and the payload.
 
-``cover="bound"`` (default) — **exact over the parameter box, at each sampled state**: the
-Loewner bounds ``ΔM_c − Σ r_i |N_i| ⪯ ΔM ⪯ ΔM_c + Σ r_i |N_i|`` (tight at the two extreme vertices
-for the mass and payload generators, which are ⪰ 0) give the eigenvalue range [l, u] of
-S = M0^{-1/2} ΔM M0^{-1/2}; since X = M0^{-1/2} (I+S)⁻¹S M0^{1/2} and s/(1+s) is increasing,
+``cover="bound"`` (default) — **exact over the parameter box, at each sampled state**: two proven
+Loewner brackets of ΔM give the eigenvalue range [l, u] of S = M0^{-1/2} ΔM M0^{-1/2} (the better of
+the two at each end): (i) the generators' ``ΔM_c − Σ r_i |N_i| ⪯ ΔM ⪯ ΔM_c + Σ r_i |N_i|`` (tight at the
+two extreme vertices for the mass and payload generators, which are ⪰ 0; loose for the indefinite CoM
+generators, whose |N_i| sent Panda's lower end below −1, i.e. an unbounded b), and (ii) the
+*translation bound* of :func:`_translation_bounds`: a body whose CoM moves by d has spatial inertia
+s(m GᵀG + diag(0, I_c)), G = [I, −(c0 + d)^], and Young's inequality on the cross term of GᵀG brackets it
+between two inertias with the nominal CoM (masses (1 ∓ t) m, rotational inertias I_c ∓ k I), proof in
+that function. Since X = M0^{-1/2} (I+S)⁻¹S M0^{1/2} and s/(1+s) is increasing,
 ``‖T X T⁻¹‖ ≤ max(|l|/(1+l), |u|/(1+u)) · ‖T M0^{-1/2}‖ ‖M0^{1/2} T⁻¹‖`` and
-``‖T M⁻¹ΔC T⁻¹‖ ≤ ‖T M0^{-1/2}‖ (1+l)⁻¹ (‖M0^{-1/2}ΔC_c T⁻¹‖ + Σ r_i ‖M0^{-1/2} K_i T⁻¹‖)``
-(triangle inequality over the generators K_i of ΔC). Conservative, never optimistic for the
-parameters. ``cover="sampled"``: the largest values of ‖T X T⁻¹‖, ‖T M⁻¹ΔC T⁻¹‖ over sampled
+``‖T M⁻¹ΔC T⁻¹‖ ≤ ‖T M0^{-1/2}‖ (1+l)⁻¹ max_p ‖M0^{-1/2} ΔC(p) T⁻¹‖``, the last maximum over the box of
+generator coefficients p bounded by :func:`_coriolis_bound` (the norm is convex: its maximum over the
+joint box of the mass factors and the payload, and over each body's CoM box, is at a vertex; the
+triangle inequality splits these groups). Conservative, never optimistic for the parameters.
+``cover="sampled"``: the largest values of ‖T X T⁻¹‖, ‖T M⁻¹ΔC T⁻¹‖ over sampled
 plants (every vertex of the mass × payload box when there are at most 512, else random vertices,
 CoM at random corners, plus ``plants`` uniform interior points) — not a proof.
 **Sampled in both modes**: the states, ``states`` points (q_d(t) + e, v_d(t) + ė) with t uniform
@@ -338,8 +345,8 @@ class Cover:
     vertices_exhaustive: bool
 
     def describe(self) -> str:
-        how = ("exact over the parameter box (Loewner bounds at its extreme vertices, triangle inequality "
-               "for the CoM and Coriolis generators)" if self.mode == "bound" else
+        how = ("exact over the parameter box (Loewner brackets of the generators and of the translated "
+               "inertias; Coriolis at the vertices of each group's box)" if self.mode == "bound" else
                f"sampled: {self.n_vertices} {'(all) ' if self.vertices_exhaustive else ''}vertices of the "
                f"mass x payload box + {self.n_interior} interior plants")
         return (f"b = {self.b:.4g}, c = {self.c:.4g} 1/s ({how}; at {self.n_states} sampled states, "

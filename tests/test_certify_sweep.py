@@ -231,3 +231,28 @@ def test_panda_exact_bound_is_finite_and_above_every_sampled_plant():
                        cover="bound")
     assert np.isfinite(cov.bound_b) and np.isfinite(cov.bound_c) and cov.min_eig > -1
     assert cov.bound_b >= cov.sampled_b > 0 and cov.bound_c >= cov.sampled_c > 0
+
+
+def test_certified_campaign_resumes_and_reruns(campaign, cert, tmp_path):
+    """A cut campaign resumes with its resume command (the certificate file of the folder); a record re-runs alone
+    with the same lhs and rhs."""
+    import shlex
+    import shutil
+
+    out, recs = campaign
+    cut = tmp_path / "cut"
+    shutil.copytree(out, cut)
+    lines = (cut / "samples.jsonl").read_text().splitlines(keepends=True)
+    (cut / "samples.jsonl").write_text("".join(lines[:-1]))
+    cfg = json.loads((cut / "campaign.json").read_text())["config"]
+    argv = shlex.split(hc.campaign.resume_command(cfg, cut))[1:] + ["--workers", "1"]
+    assert main(argv) == 0
+    again = [json.loads(line) for line in (cut / "samples.jsonl").read_text().splitlines()]
+    assert sorted((r["sample"], r["controller"]) for r in again) == sorted((r["sample"], r["controller"]) for r in recs)
+    last = json.loads(lines[-1])
+    redone = next(r for r in again if (r["sample"], r["controller"]) == (last["sample"], last["controller"]))
+    assert redone["certificate"] == last["certificate"]
+    hyb = next(r for r in recs if r["controller"] == "hybrid")
+    alone = hc.campaign.rerun(hyb, duration=0.5, certificate=load_certificate(out / "certificate.json"))
+    assert alone["certificate"]["lhs"] == pytest.approx(hyb["certificate"]["lhs"], rel=1e-9)
+    assert alone["certificate"]["rhs"] == pytest.approx(hyb["certificate"]["rhs"], rel=1e-12)

@@ -137,7 +137,7 @@ def _auto(preset, nominal, spread, duration, box, log) -> Certificate:
     log(f"certifying {preset.name} for {sp.describe()} (Kp = {preset.Kp:g}, Kv = {preset.Kv:g}, "
         f"horizon {duration:g} s) ...")
     return certify(nominal, sp, preset.reference(nominal), (preset.Kp, preset.Kv), box=box or Box(),
-                   horizon=float(duration))
+                   horizon=float(duration), try_gains=())  # other gains: `hybridctl certify` reports them
 
 
 def _for(cert: Certificate, nominal) -> Certificate:

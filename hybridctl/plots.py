@@ -171,8 +171,8 @@ def plot_certificate(points, path, *, rho: float | None = None, title: str | Non
     pos = [v for r, lv, _ in pts for v in (r, lv) if v > 0 and np.isfinite(v)]
     lo, hi = (min(pos) / 3, max(pos) * 3) if pos else (1e-3, 1.0)
     ax.plot([lo, hi], [lo, hi], "k--", lw=1, label="lhs = rhs (above: (24) violated)")
-    for flag, style in ((True, dict(marker="o", color="C0", label="covered (premises held)")),
-                        (False, dict(marker="o", mfc="none", color="C3", label="not covered"))):
+    for flag, style in ((False, dict(marker="o", mfc="none", color="C3", label="not covered")),
+                        (True, dict(marker="o", color="C0", label="covered (premises held)"))):  # covered on top
         xs = [max(r, lo) for r, lv, c in pts if c is flag]
         ys = [max(lv, lo) for r, lv, c in pts if c is flag]
         ax.plot(xs, ys, ls="none", ms=6, **style)

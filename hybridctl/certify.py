@@ -46,14 +46,21 @@ at the frame. Then ΔM = Σ_i p_i N_i(q) + O(δ²) exactly, with generators N_i 
 each CoM axis (its linear part, |p| ≤ (1+σ)δ) and the six entries of the CoM's second moment
 (|p| ≤ 2(1+σ) m_j δ²), and the payload.
 
-``cover="bound"`` (default) — **exact over the parameter box, at each sampled state**: the
-Loewner bounds ``ΔM_c − Σ r_i |N_i| ⪯ ΔM ⪯ ΔM_c + Σ r_i |N_i|`` (tight at the two extreme vertices
-for the mass and payload generators, which are ⪰ 0) give the eigenvalue range [l, u] of
-S = M0^{-1/2} ΔM M0^{-1/2}; since X = M0^{-1/2} (I+S)⁻¹S M0^{1/2} and s/(1+s) is increasing,
+``cover="bound"`` (default) — **exact over the parameter box, at each sampled state**: two proven
+Loewner brackets of ΔM give the eigenvalue range [l, u] of S = M0^{-1/2} ΔM M0^{-1/2} (the better of
+the two at each end): (i) the generators' ``ΔM_c − Σ r_i |N_i| ⪯ ΔM ⪯ ΔM_c + Σ r_i |N_i|`` (tight at the
+two extreme vertices for the mass and payload generators, which are ⪰ 0; loose for the indefinite CoM
+generators, whose |N_i| sent Panda's lower end below −1, i.e. an unbounded b), and (ii) the
+*translation bound* of :func:`_translation_bounds`: a body whose CoM moves by d has spatial inertia
+s(m GᵀG + diag(0, I_c)), G = [I, −(c0 + d)^], and Young's inequality on the cross term of GᵀG brackets it
+between two inertias with the nominal CoM (masses (1 ∓ t) m, rotational inertias I_c ∓ k I), proof in
+that function. Since X = M0^{-1/2} (I+S)⁻¹S M0^{1/2} and s/(1+s) is increasing,
 ``‖T X T⁻¹‖ ≤ max(|l|/(1+l), |u|/(1+u)) · ‖T M0^{-1/2}‖ ‖M0^{1/2} T⁻¹‖`` and
-``‖T M⁻¹ΔC T⁻¹‖ ≤ ‖T M0^{-1/2}‖ (1+l)⁻¹ (‖M0^{-1/2}ΔC_c T⁻¹‖ + Σ r_i ‖M0^{-1/2} K_i T⁻¹‖)``
-(triangle inequality over the generators K_i of ΔC). Conservative, never optimistic for the
-parameters. ``cover="sampled"``: the largest values of ‖T X T⁻¹‖, ‖T M⁻¹ΔC T⁻¹‖ over sampled
+``‖T M⁻¹ΔC T⁻¹‖ ≤ ‖T M0^{-1/2}‖ (1+l)⁻¹ max_p ‖M0^{-1/2} ΔC(p) T⁻¹‖``, the last maximum over the box of
+generator coefficients p bounded by :func:`_coriolis_bound` (the norm is convex: its maximum over the
+joint box of the mass factors and the payload, and over each body's CoM box, is at a vertex; the
+triangle inequality splits these groups). Conservative, never optimistic for the parameters.
+``cover="sampled"``: the largest values of ‖T X T⁻¹‖, ‖T M⁻¹ΔC T⁻¹‖ over sampled
 plants (every vertex of the mass × payload box when there are at most 512, else random vertices,
 CoM at random corners, plus ``plants`` uniform interior points) — not a proof.
 **Sampled in both modes**: the states, ``states`` points (q_d(t) + e, v_d(t) + ė) with t uniform
@@ -70,19 +77,27 @@ reports which of these a run meets and checks (24) with β's computable part x(0
 from __future__ import annotations
 
 import dataclasses
+import hashlib
+import json
 import math
 import time
+from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from . import design as _design
+from ._io import write_json
 from ._validate import as_matrix, as_spd, count, positive
-from .errors import FrameNotFoundError, InfeasibleDesign, ParameterError, ShapeError
+from .errors import FrameNotFoundError, InfeasibleDesign, ModelMismatchError, ParameterError, ShapeError
 from .models import as_robot_model
 
 __all__ = ["Spread", "Box", "Cover", "Certificate", "certify", "cover_bounds", "structure", "check_run",
-           "lmi17_residual", "COVERS", "WEIGHTS"]
+           "lmi17_residual", "load_certificate", "in_certified_set", "plant_perturbation", "COVERS", "WEIGHTS",
+           "FORMAT"]
+
+FORMAT = "hybridctl-certificate-1"
+"""The ``format`` tag of a certificate file (:meth:`Certificate.save`)."""
 
 COVERS = ("bound", "sampled")
 """How the bounds b, c are obtained (module docstring)."""
@@ -330,8 +345,8 @@ class Cover:
     vertices_exhaustive: bool
 
     def describe(self) -> str:
-        how = ("exact over the parameter box (Loewner bounds at its extreme vertices, triangle inequality "
-               "for the CoM and Coriolis generators)" if self.mode == "bound" else
+        how = ("exact over the parameter box (Loewner brackets of the generators and of the translated "
+               "inertias; Coriolis at the vertices of each group's box)" if self.mode == "bound" else
                f"sampled: {self.n_vertices} {'(all) ' if self.vertices_exhaustive else ''}vertices of the "
                f"mass x payload box + {self.n_interior} interior plants")
         return (f"b = {self.b:.4g}, c = {self.c:.4g} 1/s ({how}; at {self.n_states} sampled states, "
@@ -376,30 +391,119 @@ def _absm(A: np.ndarray) -> np.ndarray:
     return (V * np.abs(w)) @ V.T
 
 
+_THETAS = (0.25, 0.5, 1.0, 2.0, 4.0)
+"""Young-inequality weights tried by :func:`_translation_bounds` (t_j = θ·√3δ/|c_j|; each gives a proven bound)."""
+
+
+def _translation_bounds(param: _Param, spread: Spread, theta: float) -> tuple[np.ndarray, np.ndarray]:
+    r"""Parameter vectors Δπ_lo, Δπ_hi with Y_M Δπ_lo ⪯ ΔM ⪯ Y_M Δπ_hi over the mass × CoM box (payload excluded).
+
+    Proof. Body j's spatial inertia (Pinocchio's, about its joint origin) with mass factor s, CoM c0 + d and
+    rotational inertia about the CoM s·I_c is 𝕀(s, d) = s (m0 GᵀG + diag(0, I_c)) with G = [I₃, −(c0 + d)^]
+    (3 × 6; ^ the cross-product matrix), and its contribution to M(q) is J_jᵀ 𝕀 J_j (J_j its 6 × n Jacobian),
+    monotone in 𝕀 for the Loewner order. Write G = G0 − H, H = [0, d^]. For any t > 0,
+    ±(G0ᵀH + HᵀG0) ⪯ t G0ᵀG0 + t⁻¹ HᵀH (expand (√t G0 ∓ H/√t)ᵀ(…) ⪰ 0), and HᵀH = diag(0, |d|²I − ddᵀ) ⪯
+    3δ² diag(0, I₃) on the box |d_a| ≤ δ; hence, for 0 < t < 1,
+
+        (1 − t) G0ᵀG0 − (1/t − 1) 3δ² diag(0, I₃)  ⪯  GᵀG  ⪯  (1 + t) G0ᵀG0 + (1 + 1/t) 3δ² diag(0, I₃).
+
+    The bracket m0 GᵀG + diag(0, I_c) is ⪰ 0, so with s ∈ [1 − σ, 1 + σ] the bounds multiply by 1 − σ and
+    1 + σ. Both sides are spatial inertias of "bodies" with the nominal CoM c0: mass (1 ∓ t) m0 and
+    rotational inertia about the CoM I_c ∓ k I₃ (k = (1/t − 1) or (1 + 1/t) times 3 m0 δ²), i.e. parameter
+    vectors π(·) that the (linear) regressor maps to J_jᵀ(·)J_j exactly, non-physical (I_c − kI may be
+    indefinite) as they may be. Summed over bodies, Y_M(π_lo − π0) ⪯ ΔM ⪯ Y_M(π_hi − π0) for every plant
+    of the box and every t_j ∈ (0, 1) chosen per body, here t_j = θ √3 δ / max(|c0_j|, √3 δ) (the weight
+    that balances the cross term m|c0||d| against m|c0|² and m|d|²), capped at 0.9.
+
+    Unlike the generators' triangle bound (|N_i| of each indefinite CoM generator, the absolute value
+    over its eigenvalues), this keeps the body's inertia positive: on the Panda the hand body's CoM
+    generators alone made the lower bound of M0^{-1/2}ΔM M0^{-1/2} reach −0.77 and the sum cross −1.
+    """
+    lo, hi = np.zeros_like(param.pi0), np.zeros_like(param.pi0)
+    s_lo, s_hi, delta = 1.0 - spread.mass, 1.0 + spread.mass, spread.com
+    for j in range(1, param.nb + 1):
+        sl = slice(10 * (j - 1), 10 * j)
+        I = pin.Inertia.FromDynamicParameters(param.pi0[sl])
+        m0, c0, Ic = I.mass, np.asarray(I.lever), np.asarray(I.inertia)
+        if m0 <= 0:
+            continue
+        k0 = 3.0 * m0 * delta**2
+        t = min(0.9, theta * math.sqrt(3.0) * delta / max(np.linalg.norm(c0), math.sqrt(3.0) * delta)) if delta else 0.0
+        k_lo = (1.0 / t - 1.0) * k0 if t else 0.0
+        k_hi = (1.0 + 1.0 / t) * k0 if t else 0.0
+        diag = np.zeros(10)
+        diag[[4, 6, 9]] = 1.0  # I_c ± k I₃ moves the diagonal of the inertia about the origin by ± k
+        lo[sl] = s_lo * (pin.Inertia((1 - t) * m0, c0, Ic).toDynamicParameters() - k_lo * diag) - param.pi0[sl]
+        hi[sl] = s_hi * (pin.Inertia((1 + t) * m0, c0, Ic).toDynamicParameters() + k_hi * diag) - param.pi0[sl]
+    return lo, hi
+
+
+def _eigen_range(sd: _StateData, param: _Param, spread: Spread, k: int, cM, hM, translations) -> tuple[float, float]:
+    """Proven [l, u] ∋ every eigenvalue of S = M0^{-1/2}ΔM M0^{-1/2} at state k over the parameter box: the
+    best of the generators' Loewner bound and the translation bounds (:func:`_translation_bounds`)."""
+    N, Mhi = sd.N[k], sd.Mhi[k]
+    dMc = N @ cM
+    rad = sum(r * _absm(N[:, :, i]) for i, r in enumerate(hM) if r > 0) if np.any(hM > 0) else 0 * dMc
+    lo = np.linalg.eigvalsh(Mhi @ (dMc - rad) @ Mhi).min()
+    hi = np.linalg.eigvalsh(Mhi @ (dMc + rad) @ Mhi).max()
+    pay = [i for i, (kind, _) in enumerate(param.kinds) if kind == "payload"]
+    up_pay = sum(spread.payload * N[:, :, i] for i in pay) if pay else 0.0  # N_p ⪰ 0, coefficient in [0, m_p]
+    for dlo, dhi in translations:
+        lo = max(lo, np.linalg.eigvalsh(Mhi @ (sd.YM[k] @ dlo) @ Mhi).min())
+        hi = min(hi, np.linalg.eigvalsh(Mhi @ (sd.YM[k] @ dhi + up_pay) @ Mhi).max())
+    return float(lo), float(hi)
+
+
 def _bounds_exact(sd: _StateData, param: _Param, spread: Spread, T: np.ndarray) -> tuple[float, float, float]:
     """(b, c, min eigenvalue of S) exact over the parameter box at the sampled states (module docstring)."""
     centre, half = param.ranges(spread)
     cM, hM = np.where(param.for_M, centre, 0.0), np.where(param.for_M, half, 0.0)
     cC, hC = np.where(param.for_C, centre, 0.0), np.where(param.for_C, half, 0.0)
+    translations = [_translation_bounds(param, spread, th) for th in _THETAS]
+    groups = _vertex_groups(param)
     Ti = np.linalg.inv(T)
     b = c = 0.0
     lmin = math.inf
     for k in range(len(sd.M0)):
-        N, K, Mhi, Mh = sd.N[k], sd.K[k], sd.Mhi[k], sd.Mh[k]
-        dMc = N @ cM
-        rad = sum(r * _absm(N[:, :, i]) for i, r in enumerate(hM) if r > 0) if np.any(hM > 0) else 0 * dMc
-        lo = np.linalg.eigvalsh(Mhi @ (dMc - rad) @ Mhi).min()
-        hi = np.linalg.eigvalsh(Mhi @ (dMc + rad) @ Mhi).max()
+        K, Mhi, Mh = sd.K[k], sd.Mhi[k], sd.Mh[k]
+        lo, hi = _eigen_range(sd, param, spread, k, cM, hM, translations)
         lmin = min(lmin, lo)
         if lo <= -1.0:
             return math.inf, math.inf, lmin
         z = max(abs(lo) / (1 + lo), abs(hi) / (1 + hi))
         tm, mt = np.linalg.norm(T @ Mhi, 2), np.linalg.norm(Mh @ Ti, 2)
         b = max(b, z * tm * mt)
-        cc = np.linalg.norm(Mhi @ (K @ cC) @ Ti, 2) + sum(
-            r * np.linalg.norm(Mhi @ K[:, :, i] @ Ti, 2) for i, r in enumerate(hC) if r > 0)
-        c = max(c, tm / (1 + lo) * cc)
+        c = max(c, tm / (1 + lo) * _coriolis_bound(Mhi @ np.moveaxis(K, 2, 0) @ Ti, cC, hC, groups))
     return b, c, lmin
+
+
+def _vertex_groups(param: _Param) -> list:
+    """Generator index groups of ΔC bounded jointly by their box's vertices: the mass factors with the payload
+    (if at most 2¹⁰ vertices), each body's three CoM axes; every other generator alone."""
+    kinds = param.kinds
+    joint = [i for i, (k, _) in enumerate(kinds) if k in ("mass", "payload")]
+    groups = [joint] if len(joint) <= 10 else [[i] for i in joint]
+    for j in range(1, param.nb + 1):
+        groups.append([i for i, (k, jj) in enumerate(kinds) if k == "com" and jj == j])
+    groups += [[i] for i, (k, _) in enumerate(kinds) if k == "com2"]
+    return [g for g in groups if g]
+
+
+def _coriolis_bound(G: np.ndarray, centre: np.ndarray, half: np.ndarray, groups: list) -> float:
+    """max ‖Σ_i p_i G_i‖₂ over the box |p_i − centre_i| ≤ half_i, bounded above by
+    Σ_groups max over the group's vertices ‖G_centre·[first group] + Σ_{i∈g} ±half_i G_i‖₂: the norm is convex,
+    so over each group's box its maximum is at a vertex, and the triangle inequality splits the groups."""
+    total, base = 0.0, np.tensordot(centre, G, axes=1)
+    for g in groups:
+        g = [i for i in g if half[i] > 0]
+        if not g:
+            continue
+        H = G[g] * half[g][:, None, None]
+        signs = np.array(np.meshgrid(*[[-1.0, 1.0]] * len(g), indexing="ij")).reshape(len(g), -1).T
+        mats = np.tensordot(signs, H, axes=1) + base  # the centre goes with the first group only
+        total += float(np.linalg.norm(mats, 2, axis=(1, 2)).max())
+        base = 0.0 * base
+    return total + float(np.linalg.norm(base, 2))
 
 
 def _unit_plants(param: _Param, plants: int, rng) -> tuple[list[dict], int, bool]:
@@ -603,6 +707,8 @@ class Certificate:
     closest: tuple
     nominal: object = dataclasses.field(repr=False, default=None)
     solve_time: float = 0.0
+    horizon: float | None = None
+    nv: int | None = None
 
     def lmi_params(self) -> dict:
         """Keywords of (17) (``hybridctl.design`` / :func:`lmi17_residual`) for this certificate."""
@@ -619,6 +725,30 @@ class Certificate:
     def report(self) -> str:
         """A human-readable report."""
         return _report(self)
+
+    def to_dict(self) -> dict:
+        """Strict-JSON form (floats exact: JSON keeps the shortest repr; ±inf/nan tagged), nominal excluded."""
+        return _encode_certificate(self)
+
+    @classmethod
+    def from_dict(cls, data: dict, nominal=None) -> Certificate:
+        """The certificate of :meth:`to_dict` (every array and float bit-identical); ``nominal``: its RobotModel."""
+        return _decode_certificate(data, nominal)
+
+    def save(self, path) -> Path:
+        """Write :meth:`to_dict` to ``path`` as JSON, atomically; returns the path."""
+        return write_json(path, self.to_dict(), what="the certificate")
+
+    @classmethod
+    def load(cls, path, nominal=None) -> Certificate:
+        """Read a certificate written by :meth:`save` (``hybridctl certify --out``)."""
+        return load_certificate(path, nominal)
+
+    def fingerprint(self) -> str:
+        """SHA-256 (first 16 hex digits) of :meth:`to_dict` without the solve time: identifies the certificate."""
+        d = self.to_dict()
+        d.pop("solve_time", None)
+        return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 
 def certify(nominal, spread: Spread, reference, gains=(100.0, 20.0), *, box: Box = Box(), horizon: float = 10.0,
@@ -683,7 +813,7 @@ def certify(nominal, spread: Spread, reference, gains=(100.0, 20.0), *, box: Box
         fraction, cov, best = _largest_fraction(coverer, Kp, Kv, lmi, positive(tol, "tol"))
         closest = tuple(_closest(coverer, full, g, n, lmi, tol) for g in [gains, *try_gains])
     return _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, full, best, closest,
-                        time.perf_counter() - t0)
+                        time.perf_counter() - t0, horizon=float(horizon))
 
 
 def _gains(gains, n):
@@ -716,9 +846,10 @@ def _closest(coverer, full: Cover, gains, n, lmi, tol) -> dict:
             "rho": None if best is None else best["rho"]}
 
 
-def _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, full, best, closest, dt):
+def _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, full, best, closest, dt,
+                 horizon=None):
     common = dict(robot=robot.name, spread=spread, box=box, Kp=Kp, Kv=Kv, Q=Q, R=R, xi=xi, mu=mu, zeta=zeta,
-                  full_cover=full, closest=closest, nominal=robot)
+                  full_cover=full, closest=closest, nominal=robot, horizon=horizon, nv=robot.nv)
     if best is None:
         return Certificate(certified_spread=spread.scaled(0.0), certified=False, fraction=0.0, gamma=None,
                            scale=None, eps=None, D=None, Ea=None, Eb=None, P=None, residual=None, rho=None,
@@ -761,6 +892,194 @@ def _report(c: Certificate) -> str:
         rho = "" if g["rho"] is None else f", rho = {g['rho']:.3g}"
         lines.append(f"  gains Kp = {g['Kp'][0]:g}, Kv = {g['Kv'][0]:g}: largest fraction {g['fraction']:.3g}{rho}")
     return "\n".join(lines)
+
+
+# --------------------------------------------------------------------------------------------------
+# JSON form of a certificate (exact round trip)
+# --------------------------------------------------------------------------------------------------
+
+_ARRAYS = ("Kp", "Kv", "Q", "R", "D", "Ea", "Eb", "P")
+
+
+def _f(x):
+    """A float for strict JSON: finite floats as they are (json writes the shortest repr, read back exactly)."""
+    if x is None:
+        return None
+    x = float(x)
+    return x if math.isfinite(x) else {"float": repr(x)}
+
+
+def _unf(x):
+    if isinstance(x, dict):
+        return float(x["float"])
+    return None if x is None else float(x)
+
+
+def _cover_dict(c: Cover | None):
+    if c is None:
+        return None
+    d = {f.name: getattr(c, f.name) for f in dataclasses.fields(Cover)}
+    d["spread"] = dataclasses.asdict(c.spread)
+    d["T"] = np.asarray(c.T, float).tolist()
+    for k in ("b", "c", "bound_b", "bound_c", "sampled_b", "sampled_c", "euclid_b", "euclid_c", "min_eig", "safety"):
+        d[k] = _f(d[k])
+    return d
+
+
+def _cover_from(d):
+    if d is None:
+        return None
+    d = dict(d)
+    d["spread"] = _spread_from(d["spread"])
+    d["T"] = np.array(d["T"], dtype=float)
+    for k in ("b", "c", "bound_b", "bound_c", "sampled_b", "sampled_c", "euclid_b", "euclid_c", "min_eig", "safety"):
+        d[k] = _unf(d[k])
+    return Cover(**d)
+
+
+def _spread_from(d) -> Spread:
+    return Spread(**{**d, "payload_com": tuple(d["payload_com"])})
+
+
+def _encode_certificate(c: Certificate) -> dict:
+    out = {"format": FORMAT, "robot": c.robot, "nv": c.nv, "horizon": _f(c.horizon),
+           "spread": dataclasses.asdict(c.spread), "certified_spread": dataclasses.asdict(c.certified_spread),
+           "certified": bool(c.certified), "fraction": _f(c.fraction), "box": dataclasses.asdict(c.box)}
+    for k in ("gamma", "xi", "mu", "zeta", "scale", "eps", "residual", "rho", "solve_time"):
+        out[k] = _f(getattr(c, k))
+    for k in _ARRAYS:
+        a = getattr(c, k)
+        out[k] = None if a is None else np.asarray(a, float).tolist()
+    out["cover"], out["full_cover"] = _cover_dict(c.cover), _cover_dict(c.full_cover)
+    out["closest"] = [dict(g) for g in c.closest]
+    return out
+
+
+def _decode_certificate(data, nominal=None) -> Certificate:
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        got = data.get("format") if isinstance(data, dict) else type(data).__name__
+        raise ParameterError(f"not a hybridctl certificate (format {got!r}, expected {FORMAT!r})")
+    try:
+        kw = {k: _unf(data[k]) for k in ("gamma", "xi", "mu", "zeta", "scale", "eps", "residual", "rho", "solve_time",
+                                          "fraction", "horizon")}
+        kw.update({k: None if data[k] is None else np.array(data[k], dtype=float) for k in _ARRAYS})
+        kw.update(robot=str(data["robot"]), nv=None if data["nv"] is None else int(data["nv"]),
+                  spread=_spread_from(data["spread"]), certified_spread=_spread_from(data["certified_spread"]),
+                  certified=bool(data["certified"]), box=Box(**data["box"]), cover=_cover_from(data["cover"]),
+                  full_cover=_cover_from(data["full_cover"]), closest=tuple(dict(g) for g in data["closest"]))
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ParameterError(f"certificate data is incomplete or malformed ({type(exc).__name__}: {exc})") from None
+    if nominal is not None:
+        robot = as_robot_model(nominal)
+        if robot.nv != kw["nv"]:
+            raise ModelMismatchError(f"the certificate is for {kw['robot']!r} with nv={kw['nv']}, the model "
+                                     f"{robot.name!r} has nv={robot.nv}")
+        nominal = robot
+    return Certificate(nominal=nominal, **kw)
+
+
+def load_certificate(path, nominal=None) -> Certificate:
+    """A :class:`Certificate` from a JSON file written by :meth:`Certificate.save` (``hybridctl certify --out``).
+
+    ``nominal`` (the RobotModel it was computed for) is needed by :func:`check_run`; its nv is checked.
+    """
+    path = Path(path)
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise ParameterError(f"cannot read the certificate file {str(path)!r}: {exc.strerror or exc}") from None
+    except ValueError as exc:
+        raise ParameterError(f"the certificate file {str(path)!r} is not JSON: {exc}") from None
+    try:
+        return _decode_certificate(data, nominal)
+    except ParameterError as exc:
+        raise ParameterError(f"{str(path)!r}: {exc}") from None
+
+
+# --------------------------------------------------------------------------------------------------
+# Plants of the certified set: sampling and membership
+# --------------------------------------------------------------------------------------------------
+
+
+def plant_perturbation(nominal, spread: Spread, seed: int, payload: float = 0.0) -> dict:
+    """Keywords of :func:`hybridctl.perturb` for one plant of ``spread``'s parameter set, as certify models it.
+
+    Per Pinocchio body j (a joint's links merged) one mass factor s_j ~ U(1 − σ, 1 + σ) and one CoM shift
+    d_j ~ U(−δ, δ)³ in the joint frame (draws of ``np.random.default_rng(seed)``: s then d): every URDF
+    link of body j gets the factor s_j and the shift R_lᵀ d_j in its own frame (R_l the link's rotation in
+    the joint frame), so the merged body is the nominal one scaled by s_j and translated by d_j, i.e.
+    ``Inertia(s m, c + d, s I_c)``, the model of :func:`certify` (``perturb``'s own ``mass_spread`` draws one
+    factor per *link*, which for a body of several links is outside that model). ``payload`` [kg] in
+    [0, spread.payload] at ``spread.payload_frame``.
+    """
+    robot = as_robot_model(nominal)
+    m = robot.model
+    rng = np.random.default_rng(int(seed))
+    nb = m.njoints - 1
+    s = 1.0 + spread.mass * rng.uniform(-1.0, 1.0, nb)
+    d = spread.com * rng.uniform(-1.0, 1.0, (nb, 3))
+    mass, shift = {}, {}
+    for fr in m.frames:
+        if fr.type != pin.FrameType.BODY or fr.parentJoint == 0:
+            continue
+        j = fr.parentJoint
+        mass[fr.name] = float(s[j - 1])
+        shift[fr.name] = [float(x) for x in fr.placement.rotation.T @ d[j - 1]]
+    kw: dict = {"mass_scale": mass, "com_shift": shift}
+    if payload < 0 or payload > spread.payload * (1 + 1e-12):
+        raise ParameterError(f"payload {payload!r} kg is outside the spread's 0-{spread.payload:g} kg")
+    if payload > 0:
+        kw.update(payload=float(payload), payload_frame=spread.payload_frame, payload_com=tuple(spread.payload_com),
+                  payload_radius=_PAYLOAD_RADIUS)
+    return kw
+
+
+def _body_in_set(A: pin.Inertia, N: pin.Inertia, sp: Spread, tol: float) -> str | None:
+    """Why actual body inertia A is not Inertia(s m, c + d, s I_c) with |s − 1| ≤ σ, |d_a| ≤ δ (None: it is)."""
+    m0 = N.mass
+    if m0 <= 0:
+        return None if abs(A.mass) <= tol and np.abs(A.inertia).max() <= tol else "a massless body gained mass"
+    s = A.mass / m0
+    if abs(s - 1.0) > sp.mass * (1 + tol) + tol:
+        return f"mass factor {s:.6g} outside 1 ± {sp.mass:.4g}"
+    d = np.asarray(A.lever) - np.asarray(N.lever)
+    if np.abs(d).max() > sp.com * (1 + tol) + 1e-12:
+        return f"CoM shift {np.abs(d).max():.4g} m outside ±{sp.com:.4g} m"
+    scale = max(np.abs(N.inertia).max(), 1e-12)
+    if np.abs(A.inertia - s * N.inertia).max() > 1e-6 * scale + tol:
+        return "its rotational inertia about the CoM is not s times the nominal one (links scaled apart)"
+    return None
+
+
+def in_certified_set(cert: Certificate, actual, *, payload: float = 0.0, tol: float = 1e-9) -> tuple[bool, str]:
+    """Whether ``actual``'s inertial parameters lie in the certified set (``cert.certified_spread`` around the nominal).
+
+    Body by body (Pinocchio bodies, links merged), from the actual model itself: with the known ``payload``
+    [kg] removed from its body, the body must be the nominal one with mass factor |s − 1| ≤ σ, CoM shift
+    |d_a| ≤ δ in the joint frame and rotational inertia about the CoM s·I_c (the set :func:`certify` covers);
+    payload ≤ m_p. Returns (inside, reason) with reason "" when inside, else the first body that is not.
+    """
+    if cert.nominal is None:
+        raise ParameterError("the certificate has no nominal model (load it with nominal=...)")
+    nom, act = as_robot_model(cert.nominal).model, as_robot_model(actual).model
+    if act.njoints != nom.njoints:
+        raise ModelMismatchError(f"the actual arm has {act.njoints - 1} bodies, the certificate's "
+                                 f"{nom.njoints - 1}")
+    sp = cert.certified_spread
+    if payload > sp.payload * (1 + tol) + tol:
+        return False, f"payload {payload:.4g} kg above the certified {sp.payload:.4g} kg"
+    pj, pp = None, None
+    if payload > 0:
+        param = _Param(as_robot_model(cert.nominal), dataclasses.replace(sp, payload=max(sp.payload, payload)))
+        pj, pp = param.payload_joint, param.payload_pi
+    for j in range(1, nom.njoints):
+        pa = act.inertias[j].toDynamicParameters()
+        if j == pj:
+            pa = pa - payload * pp
+        why = _body_in_set(pin.Inertia.FromDynamicParameters(pa), nom.inertias[j], sp, tol)
+        if why is not None:
+            return False, f"body {nom.names[j]}: {why}"
+    return True, ""
 
 
 # --------------------------------------------------------------------------------------------------

@@ -103,14 +103,14 @@ def prepare(robot: str, controllers, certificate, *, spread=None, sample_from: s
     InfeasibleDesign
         A certificate without P ((17) fails even for a small fraction of the spread).
     """
-    from .presets import presets
+    from .presets import resolve
 
     if "hybrid" not in controllers:
         raise ParameterError(f"--certificate checks (24) on the hybrid controller's runs: add hybrid to the "
                              f"controllers {list(controllers)}")
     if sample_from not in SAMPLE_FROM:
         raise ParameterError(f"sample_from must be one of {SAMPLE_FROM}, got {sample_from!r}")
-    preset = presets[robot]
+    preset = resolve(robot)
     nominal = preset.nominal()
     if isinstance(certificate, Certificate):
         cert = certificate if certificate.nominal is not None else dataclasses.replace(certificate, nominal=nominal)

@@ -376,7 +376,7 @@ def _add_replay(sub) -> None:
 # -- certify ----------------------------------------------------------------------------------------------
 def _add_certify(sub) -> None:
     p = sub.add_parser("certify", help="what Theorem 1 guarantees for an arm's parameter spread (H-inf bound (24))")
-    p.add_argument("--robot", required=True, help="preset name (see hc.presets)")
+    p.add_argument("--robot", required=True, help="preset name (see hc.presets) or any example-robot-data name")
     p.add_argument("--spread", default=None, help="mass=0.2,com=0.005,payload=1.2@frame (default: the preset's "
                                                   "mass_spread, com_spread and payload)")
     p.add_argument("--kp", type=float, default=None, help="CTC Kp [1/s^2] (default: the preset's)")
@@ -396,9 +396,9 @@ def _add_certify(sub) -> None:
 def _cmd_certify(args) -> int:
     from .certify import Box, Spread, certify
     from .errors import ParameterError
-    from .presets import presets
+    from .presets import resolve
 
-    preset = presets[args.robot]
+    preset = resolve(args.robot)
     nominal = preset.nominal()
     spread = (Spread.from_preset(preset) if args.spread is None
               else Spread.parse(args.spread, payload_frame=preset.ee_frame or None))

@@ -193,7 +193,7 @@ def evaluate(task: dict) -> dict:
 
     from . import scenarios as sc
     from .campaign import _prepare
-    from .presets import presets
+    from .presets import resolve
 
     t0 = time.perf_counter()
     rec = {k: task.get(k) for k in ("key", "stage", "controller", "sampler_seed", "trial", "split", "point")}
@@ -201,7 +201,7 @@ def evaluate(task: dict) -> dict:
     before = dict(DESIGN_STATS)
     try:
         scen = sc.get(task["scenario"])
-        preset = presets[scen.preset]
+        preset = resolve(scen.preset)
         _, exp = _prepare(task, scen, preset)  # the campaign's plant and experiment, built once for both
         with warnings.catch_warnings(), design_cache():
             warnings.simplefilter("ignore")
@@ -555,9 +555,9 @@ class _Run:
 def _validate(robot, scenario, controllers, trials, train_plants, test_plants, sampler_seeds, duration, dt, seed,
               cap, tune_gains, backend, workers, address):
     from . import scenarios as sc
-    from .presets import presets
+    from .presets import resolve
 
-    preset = presets[robot]
+    preset = resolve(robot)
     scen = sc.get(scenario, robot)
     if scen.preset != robot:
         raise ParameterError(f"scenario {scen.name!r} is for preset {scen.preset!r}, not {robot!r}")
@@ -783,9 +783,9 @@ def table_md(results: dict) -> str:
 
 
 def _write_outputs(out: Path, cfg: dict, results: dict, run: _Run) -> None:
-    from .presets import presets
+    from .presets import resolve
 
-    preset = presets[cfg["robot"]]
+    preset = resolve(cfg["robot"])
     exp = preset.experiment(actual=preset.nominal(), T=cfg["dt"], dt=cfg["dt"])
     (out / "params").mkdir(exist_ok=True)
     for c, r in results["controllers"].items():

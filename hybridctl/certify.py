@@ -28,9 +28,10 @@ the structure (k = 2n channels, multipliers s > 0 and ε > 0)
 covers them: ‖T ΔA₂ z‖ ≤ b‖T(Kp z₁ + Kv z₂)‖ + c‖T z₂‖ and (α + β)² ≤ (1+ε)α² + (1+1/ε)β² give
 ΔA₂ᵀT²ΔA₂ ⪯ E_aᵀE_a·s², hence F_a = [T ΔA₂ E_a⁻¹; 0] with ‖F_a‖ ≤ 1; likewise
 F_b = [−T X E_b⁺; 0]. (ΔA₂ is the bottom block row.) With ξ, μ, ζ fixed, (17) depends on s
-and ε, so both are searched (the smallest feasible γ, then ρ, on a grid; exact Hamiltonian test
-of :func:`hybridctl.design.min_feasible_gamma`). T = M̄^{1/2}/‖M̄^{1/2}‖₂, M̄ the mean nominal
-inertia over the sampled states (``weight="inertia"``, default), or T = I (``weight="identity"``):
+and ε, so both are searched (the smallest feasible γ, then ρ, on a grid of s reaching down to
+0.05·λ_min(T), :func:`_scales`; exact Hamiltonian test of :func:`hybridctl.design.min_feasible_gamma`).
+T = M̄^{1/2}/‖M̄^{1/2}‖₂, M̄ the mean nominal inertia over the sampled states (``weight="inertia"``,
+default), or T = I (``weight="identity"``):
 the Euclidean norm overstates the inertia error (X has eigenvalues below 1 while ‖X‖₂ reaches 2.6
 on the Panda), the inertia-weighted one does not.
 
@@ -54,7 +55,8 @@ generators, whose |N_i| sent Panda's lower end below −1, i.e. an unbounded b),
 *translation bound* of :func:`_translation_bounds`: a body whose CoM moves by d has spatial inertia
 s(m GᵀG + diag(0, I_c)), G = [I, −(c0 + d)^], and Young's inequality on the cross term of GᵀG brackets it
 between two inertias with the nominal CoM (masses (1 ∓ t) m, rotational inertias I_c ∓ k I), proof in
-that function. Since X = M0^{-1/2} (I+S)⁻¹S M0^{1/2} and s/(1+s) is increasing,
+that function (Young weights t from the CoM's lever |c0| and from the radius of gyration, the best bound
+kept). Since X = M0^{-1/2} (I+S)⁻¹S M0^{1/2} and s/(1+s) is increasing,
 ``‖T X T⁻¹‖ ≤ max(|l|/(1+l), |u|/(1+u)) · ‖T M0^{-1/2}‖ ‖M0^{1/2} T⁻¹‖`` and
 ``‖T M⁻¹ΔC T⁻¹‖ ≤ ‖T M0^{-1/2}‖ (1+l)⁻¹ max_p ‖M0^{-1/2} ΔC(p) T⁻¹‖``, the last maximum over the box of
 generator coefficients p bounded by :func:`_coriolis_bound` (the norm is convex: its maximum over the
@@ -394,8 +396,13 @@ def _absm(A: np.ndarray) -> np.ndarray:
 _THETAS = (0.25, 0.5, 1.0, 2.0, 4.0)
 """Young-inequality weights tried by :func:`_translation_bounds` (t_j = θ·√3δ/|c_j|; each gives a proven bound)."""
 
+_LENGTHS = ("lever", "gyration")
+"""Length scales L_j of :func:`_translation_bounds` (t_j = θ·√3δ/L_j): the CoM's distance |c_j| from the joint
+origin, or the body's smallest radius of gyration √(λ_min(I_c)/m_j) (the right one when c_j ≈ 0, e.g. UR wrists)."""
 
-def _translation_bounds(param: _Param, spread: Spread, theta: float) -> tuple[np.ndarray, np.ndarray]:
+
+def _translation_bounds(param: _Param, spread: Spread, theta: float,
+                        length: str = "lever") -> tuple[np.ndarray, np.ndarray]:
     r"""Parameter vectors Δπ_lo, Δπ_hi with Y_M Δπ_lo ⪯ ΔM ⪯ Y_M Δπ_hi over the mass × CoM box (payload excluded).
 
     Proof. Body j's spatial inertia (Pinocchio's, about its joint origin) with mass factor s, CoM c0 + d and
@@ -412,8 +419,13 @@ def _translation_bounds(param: _Param, spread: Spread, theta: float) -> tuple[np
     rotational inertia about the CoM I_c ∓ k I₃ (k = (1/t − 1) or (1 + 1/t) times 3 m0 δ²), i.e. parameter
     vectors π(·) that the (linear) regressor maps to J_jᵀ(·)J_j exactly, non-physical (I_c − kI may be
     indefinite) as they may be. Summed over bodies, Y_M(π_lo − π0) ⪯ ΔM ⪯ Y_M(π_hi − π0) for every plant
-    of the box and every t_j ∈ (0, 1) chosen per body, here t_j = θ √3 δ / max(|c0_j|, √3 δ) (the weight
-    that balances the cross term m|c0||d| against m|c0|² and m|d|²), capped at 0.9.
+    of the box and every t_j ∈ (0, 1) chosen per body, here t_j = θ √3 δ / max(L_j, √3 δ), capped at 0.9, with
+    the length L_j (``length``) either ``"lever"``, |c0_j| (the weight that balances the cross term m|c0||d|
+    against m|c0|² and m|d|²), or ``"gyration"``, r_j = √(λ_min(I_c)/m0) (the weight that minimises
+    t + (1/t − 1)·3m0δ²/λ_min(I_c), the relative gap of the bracket to the nominal inertia, since
+    m0 G0ᵀG0 ⪯ 𝕀0 and diag(0, I₃) ⪯ 𝕀0/λ_min(I_c)). A body whose CoM is at its joint origin (c0 = 0, all of
+    the UR10's) gets t = θ from the lever, i.e. a ∓25 % mass bracket at any δ (on the UR10 b was then 13×
+    the sampled maximum at 1 % of the spread); the gyration length gives t ≈ √3δ/r_j instead.
 
     Unlike the generators' triangle bound (|N_i| of each indefinite CoM generator, the absolute value
     over its eigenvalues), this keeps the body's inertia positive: on the Panda the hand body's CoM
@@ -428,7 +440,8 @@ def _translation_bounds(param: _Param, spread: Spread, theta: float) -> tuple[np
         if m0 <= 0:
             continue
         k0 = 3.0 * m0 * delta**2
-        t = min(0.9, theta * math.sqrt(3.0) * delta / max(np.linalg.norm(c0), math.sqrt(3.0) * delta)) if delta else 0.0
+        L = np.linalg.norm(c0) if length == "lever" else math.sqrt(max(np.linalg.eigvalsh(Ic).min(), 0.0) / m0)
+        t = min(0.9, theta * math.sqrt(3.0) * delta / max(L, math.sqrt(3.0) * delta)) if delta else 0.0
         k_lo = (1.0 / t - 1.0) * k0 if t else 0.0
         k_hi = (1.0 + 1.0 / t) * k0 if t else 0.0
         diag = np.zeros(10)
@@ -459,7 +472,7 @@ def _bounds_exact(sd: _StateData, param: _Param, spread: Spread, T: np.ndarray) 
     centre, half = param.ranges(spread)
     cM, hM = np.where(param.for_M, centre, 0.0), np.where(param.for_M, half, 0.0)
     cC, hC = np.where(param.for_C, centre, 0.0), np.where(param.for_C, half, 0.0)
-    translations = [_translation_bounds(param, spread, th) for th in _THETAS]
+    translations = [_translation_bounds(param, spread, th, ln) for ln in _LENGTHS for th in _THETAS]
     groups = _vertex_groups(param)
     Ti = np.linalg.inv(T)
     b = c = 0.0
@@ -646,13 +659,28 @@ _SCALES = np.geomspace(0.05, 20.0, 13)
 _EPS = (0.25, 1.0, 4.0)
 
 
+def _scales(T: np.ndarray) -> np.ndarray:
+    """The multipliers s tried: :data:`_SCALES`, extended downwards at the same ratio to 0.05·λ_min(T).
+
+    D = s·[[0], [T⁻¹]] grows like s/λ_min(T) in T's weakest direction, where E_a shrinks like λ_min(T)/s, so
+    the feasible s scale with λ_min(T) (T = M̄^{1/2}/‖M̄^{1/2}‖₂, i.e. 1/√cond(M̄)). On the UR10 (λ_min(T) =
+    0.0065, the wrist_3 inertia 5e-4 kg m² against 12 for the shoulder) (17) is feasible only for s in about
+    [0.004, 0.016], below the fixed grid; the old points are all kept, so an arm certified before keeps its
+    fraction or gains.
+    """
+    ratio = _SCALES[1] / _SCALES[0]
+    lam = float(np.linalg.eigvalsh(0.5 * (T + T.T)).min())
+    extra = max(0, math.ceil(math.log(1.0 / lam) / math.log(ratio))) if lam > 0 else 0
+    return np.concatenate([_SCALES[0] / ratio ** np.arange(extra, 0, -1), _SCALES])
+
+
 def _best_structure(cov: Cover, Kp, Kv, Q, R, xi, mu, zeta, headroom) -> dict | None:
     """The multipliers (s, ε) minimising ρ at γ = headroom·γ_min; None if (17) fails for all of them."""
     n = cov.T.shape[0]
     best = None
     if not (math.isfinite(cov.b) and math.isfinite(cov.c)):  # the cover admits a singular M: nothing to certify
         return None
-    for s in _SCALES:
+    for s in _scales(cov.T):
         for eps in _EPS:
             D, Ea, Eb = structure(cov.b, cov.c, cov.T, Kp, Kv, scale=s, eps=eps)
             g = _design.min_feasible_gamma(n=n, Kp=Kp, Kv=Kv, Q=Q, R=R, D=D, Ea=Ea, Eb=Eb, xi=xi, mu=mu,
@@ -678,6 +706,9 @@ class Certificate:
     ``certified`` is True when (17) holds for the whole ``spread``; otherwise ``fraction`` is the
     largest certified fraction λ (masses, CoM and payload all scaled by λ, cover recomputed at each λ)
     and every field describes the certificate at ``certified_spread`` = λ·spread (``P`` None if λ = 0).
+    ``blocked`` (None when certified) says what fails at the smallest fraction found infeasible: its ``fraction``,
+    bounds ``b``, ``c``, whether (17) holds with ``b`` alone (``b_alone``, c = 0) or ``c`` alone (``c_alone``),
+    ``lambda_min_T`` and the multipliers tried (``s_min`` … ``s_max``), ``singular`` (the cover admits a singular M).
     """
 
     robot: str
@@ -709,6 +740,7 @@ class Certificate:
     solve_time: float = 0.0
     horizon: float | None = None
     nv: int | None = None
+    blocked: dict | None = None
 
     def lmi_params(self) -> dict:
         """Keywords of (17) (``hybridctl.design`` / :func:`lmi17_residual`) for this certificate."""
@@ -809,11 +841,15 @@ def certify(nominal, spread: Spread, reference, gains=(100.0, 20.0), *, box: Box
     best = _best_structure(full, Kp, Kv, *lmi)
     fraction, cov = 1.0, full
     closest: tuple = ()
+    blocked = None
     if best is None:
-        fraction, cov, best = _largest_fraction(coverer, Kp, Kv, lmi, positive(tol, "tol"))
+        fraction, cov, best, f_block, c_block = _largest_fraction(coverer, Kp, Kv, lmi, positive(tol, "tol"),
+                                                                  with_block=True)
+        blocked = _blocking(full if c_block is None else c_block, f_block, Kp, Kv, lmi)
         closest = tuple(_closest(coverer, full, g, n, lmi, tol) for g in [gains, *try_gains])
-    return _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, full, best, closest,
+    cert = _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, full, best, closest,
                         time.perf_counter() - t0, horizon=float(horizon))
+    return dataclasses.replace(cert, blocked=blocked) if blocked is not None else cert
 
 
 def _gains(gains, n):
@@ -824,18 +860,42 @@ def _gains(gains, n):
     return as_matrix(Kp, n, "Kp"), as_matrix(Kv, n, "Kv")
 
 
-def _largest_fraction(coverer, Kp, Kv, lmi, tol):
-    """Bisection on λ ∈ [0, 1] for the largest fraction of the spread with a feasible structure."""
-    lo, hi, lo_data = 0.0, 1.0, (None, None)
+def _largest_fraction(coverer, Kp, Kv, lmi, tol, *, with_block: bool = False):
+    """Bisection on λ ∈ [0, 1] for the largest fraction of the spread with a feasible structure.
+
+    Returns (λ, cover, best); with ``with_block`` also the smallest fraction found infeasible and its cover
+    (1.0 and None when only the full spread, computed by the caller, failed).
+    """
+    lo, hi, lo_data, hi_cov = 0.0, 1.0, (None, None), None
     while hi - lo > tol:
         mid = 0.5 * (lo + hi)
         cov = coverer(mid)
         best = _best_structure(cov, Kp, Kv, *lmi) if math.isfinite(cov.b) else None
         if best is None:
-            hi = mid
+            hi, hi_cov = mid, cov
         else:
             lo, lo_data = mid, (cov, best)
+    if with_block:
+        return lo, lo_data[0], lo_data[1], hi, hi_cov
     return lo, lo_data[0], lo_data[1]
+
+
+def _blocking(cov: Cover, fraction: float, Kp, Kv, lmi) -> dict:
+    """What makes (17) infeasible at ``fraction`` (cover ``cov``): (17) tried with the inertia bound b alone (c = 0)
+    and with the Coriolis bound c alone (b = 0), same multiplier search; λ_min(T) (the weight's weakest direction,
+    1/√cond(M̄) for ``weight="inertia"``) and the multipliers s tried."""
+    out = {"fraction": float(fraction), "b": _f(cov.b), "c": _f(cov.c),
+           "lambda_min_T": float(np.linalg.eigvalsh(0.5 * (cov.T + cov.T.T)).min())}
+    sc = _scales(cov.T)
+    out.update(s_min=float(sc[0]), s_max=float(sc[-1]))
+    if not (math.isfinite(cov.b) and math.isfinite(cov.c)):
+        out.update(b_alone=False, c_alone=False, singular=True)
+        return out
+    tiny = 1e-12  # a structure needs b, c > 0 only through s; 1e-12 stands for 0 (D E_a ~ 1e-12)
+    out["b_alone"] = _best_structure(dataclasses.replace(cov, c=tiny), Kp, Kv, *lmi) is not None
+    out["c_alone"] = _best_structure(dataclasses.replace(cov, b=tiny), Kp, Kv, *lmi) is not None
+    out["singular"] = False
+    return out
 
 
 def _closest(coverer, full: Cover, gains, n, lmi, tol) -> dict:
@@ -865,6 +925,28 @@ def _certificate(robot, spread, box, Kp, Kv, Q, R, xi, mu, zeta, fraction, cov, 
                        Eb=best["Eb"], P=d.P, residual=residual, rho=best["rho"], cover=cov, solve_time=dt, **common)
 
 
+def _blocked_lines(bl: dict | None) -> list[str]:
+    """The report's account of what blocks (17) (:attr:`Certificate.blocked`)."""
+    if not bl:
+        return []
+    head = (f"  blocked at fraction {bl['fraction']:.3g} (b = {_unf(bl['b']):.3g}, c = {_unf(bl['c']):.3g} 1/s; "
+            f"s tried {bl['s_min']:.3g} ... {bl['s_max']:.3g}): ")
+    if bl.get("singular"):
+        return [head + "the cover admits a singular inertia matrix (min eig of M0^-1/2 dM M0^-1/2 <= -1)"]
+    if not bl["b_alone"] and bl["c_alone"]:
+        why = "the inertia bound b: (17) fails with b alone (c = 0) and holds with c alone (b = 0)"
+    elif bl["b_alone"] and not bl["c_alone"]:
+        why = "the Coriolis bound c: (17) fails with c alone (b = 0) and holds with b alone (c = 0)"
+    elif bl["b_alone"] and bl["c_alone"]:
+        why = "b and c together: (17) holds with either alone (the other 0)"
+    else:
+        why = "b and c each: (17) fails with either alone (the other 0)"
+    return [head + why,
+            f"    the weight T's weakest direction: lambda_min(T) = {bl['lambda_min_T']:.3g} "
+            "(D grows like s/lambda_min(T) there, E_a like b/s elsewhere; a small lambda_min(T), i.e. an ill-"
+            "conditioned mean inertia, leaves (17) feasible only for a small b)"]
+
+
 def _report(c: Certificate) -> str:
     lines = [f"Robustness certificate for {c.robot} (Theorem 1, inequality (24))",
              f"  spread asked: {c.spread.describe()}",
@@ -880,6 +962,7 @@ def _report(c: Certificate) -> str:
         lines.append("  NOT certifiable for the whole spread: (17) is infeasible for every gamma and every "
                      "multiplier tried.")
         lines.append(f"  largest certified fraction: {c.fraction:.3g} ({c.certified_spread.describe()})")
+        lines += _blocked_lines(c.blocked)
     if c.P is not None:
         lines += [f"  certified: {c.cover.describe()}",
                   f"  (17): gamma = {c.gamma:.4g}, xi = {c.xi:g}, mu = {c.mu:g}, zeta = {c.zeta:g}, multipliers "
@@ -952,6 +1035,7 @@ def _encode_certificate(c: Certificate) -> dict:
         out[k] = None if a is None else np.asarray(a, float).tolist()
     out["cover"], out["full_cover"] = _cover_dict(c.cover), _cover_dict(c.full_cover)
     out["closest"] = [dict(g) for g in c.closest]
+    out["blocked"] = None if c.blocked is None else dict(c.blocked)
     return out
 
 
@@ -966,7 +1050,8 @@ def _decode_certificate(data, nominal=None) -> Certificate:
         kw.update(robot=str(data["robot"]), nv=None if data["nv"] is None else int(data["nv"]),
                   spread=_spread_from(data["spread"]), certified_spread=_spread_from(data["certified_spread"]),
                   certified=bool(data["certified"]), box=Box(**data["box"]), cover=_cover_from(data["cover"]),
-                  full_cover=_cover_from(data["full_cover"]), closest=tuple(dict(g) for g in data["closest"]))
+                  full_cover=_cover_from(data["full_cover"]), closest=tuple(dict(g) for g in data["closest"]),
+                  blocked=None if data.get("blocked") is None else dict(data["blocked"]))
     except (KeyError, TypeError, ValueError) as exc:
         raise ParameterError(f"certificate data is incomplete or malformed ({type(exc).__name__}: {exc})") from None
     if nominal is not None:

@@ -185,16 +185,18 @@ def _loewner_gap(upper, lower):
     return float(np.linalg.eigvalsh(0.5 * (d + d.T)).min())
 
 
-def test_translation_bound_brackets_crba_of_perturbed_panda_plants():
-    """Y_M Δπ_lo ⪯ M_actual − M0 ⪯ Y_M Δπ_hi (+ payload) for Panda plants written as URDFs and read by crba, at
-    random states, for every Young weight θ: the proof of the CoM bound, checked against Pinocchio's crba."""
-    from hybridctl.certify import _THETAS, _Param, _regressors, _translation_bounds
+@pytest.mark.parametrize("robot", ["panda", "ur10"])
+def test_translation_bound_brackets_crba_of_perturbed_plants(robot):
+    """Y_M Δπ_lo ⪯ M_actual − M0 ⪯ Y_M Δπ_hi (+ payload) for plants written as URDFs and read by crba, at
+    random states, for every Young weight θ and both length scales (lever |c0|, radius of gyration: the UR10's
+    bodies have c0 = 0): the proof of the CoM bound, checked against Pinocchio's crba."""
+    from hybridctl.certify import _LENGTHS, _THETAS, _Param, _regressors, _translation_bounds
+    from hybridctl.presets import resolve
 
-    panda = hc.presets["panda"]
-    nom = panda.nominal()
+    nom = resolve(robot).nominal()
     sp = Spread(mass=0.2, com=0.005)
     param = _Param(nom, sp)
-    bounds = [_translation_bounds(param, sp, th) for th in _THETAS]
+    bounds = [_translation_bounds(param, sp, th, ln) for ln in _LENGTHS for th in _THETAS]
     m = nom.model.copy()
     m.gravity.linear[:] = 0.0  # the regressor's acceleration columns are M's columns only without gravity
     d = m.createData()

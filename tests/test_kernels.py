@@ -6,6 +6,8 @@
 * HybridController.update by the kernel equals the reference update (crba + nle, each term in numpy),
   parts included, to 1e-12 relative, and whole closed-loop runs agree to 1e-9 rad;
 * CTC as one rnea equals M0 a + H0;
+* the baselines' kernels (smc, pd, slotine_li): compiled, Python loops and numpy agree to 1e-12 on random
+  states, each update equals the textbook one (torque, parts, θ̂) to 1e-12, whole runs to 1e-9 rad;
 * without numba the numpy reference runs (a subprocess with numba hidden).
 """
 
@@ -327,3 +329,235 @@ def test_paper_configuration_runs_the_bit_identical_numpy_kernel(two_link):
     b = _paper_run(hc.controllers.make("hybrid_paper", two_link).use_kernel("reference"), two_link, T=10.0)
     np.testing.assert_array_equal(a.q, b.q)
     np.testing.assert_array_equal(a.tau, b.tau)
+
+
+# -- the baselines' kernels (smc, pd, slotine_li) ----------------------------------------------------------
+BASELINES = ("smc", "pd", "slotine_li")
+
+
+def _baseline(name, robot, **kw):
+    return hc.controllers.make(name, robot, **kw)
+
+
+def _forms(name):
+    """The kernel ``name``'s three forms: compiled (or numpy without numba), the loops run by Python, numpy."""
+    loops = getattr(K, K.BASELINE_KERNELS[name][1])
+    return (K.baseline_kernel(name, K.BACKEND), getattr(loops, "py_func", loops),
+            getattr(K, K.BASELINE_KERNELS[name][0]))
+
+
+def _kernel_args(name, ctrl, robot, rng, vector_space):
+    """Random arguments of kernel ``name`` for controller ``ctrl``; e passed where the space is not a vector one."""
+    m = robot.model
+    q, v, q_d, v_d, a_d = _random_inputs(robot, rng)
+    e = np.zeros(0) if vector_space else pin.difference(m, q_d, q)
+    d = m.createData()
+    if name == "smc_step":
+        v = 30 * v  # |s| inside and outside the boundary layer Φ ≈ 0.06 rad/s
+        return (q, v, q_d, v_d, a_d, pin.crba(m, d, q).copy(), pin.nonLinearEffects(m, d, q, v).copy(), ctrl._G, e)
+    if name == "pd_step":
+        return q, v, q_d, v_d, pin.computeGeneralizedGravity(m, d, q).copy(), ctrl.Kp, ctrl.Kv, e
+    if name == "slotine_reference":
+        return q, v, q_d, v_d, a_d, ctrl.Lambda, e
+    n, p = robot.nv, ctrl.n_params
+    Ys = [rng.normal(size=(n, p)) for _ in range(3)]
+    pending = rng.uniform() < 0.7
+    return (1e-3, 0.0 if pending else np.inf, rng.normal(size=p), ctrl.theta0 + 0.1 * rng.normal(size=p), *Ys,
+            rng.normal(size=n), ctrl.KD, ctrl._gamma_k)
+
+
+def _flat(result):
+    """A kernel's results as one vector (rows, and for slotine_step also Yᵀ s and ‖θ̂‖)."""
+    parts = result if isinstance(result, tuple) else (result,)
+    return np.concatenate([np.ravel(np.asarray(x, dtype=float)) for x in parts])
+
+
+BASELINE_CASES = [("smc_step", "smc", {}), ("pd_step", "pd", {}),
+                  ("pd_step", "pd", {"bandwidth": "ctc", "coupled": True}), ("slotine_reference", "slotine_li", {}),
+                  ("slotine_step", "slotine_li", {}),
+                  ("slotine_step", "slotine_li", {"Gamma": "full"})]
+
+
+@pytest.mark.parametrize("case", range(len(BASELINE_CASES)))
+def test_baseline_kernel_implementations_agree(case, two_link, panda):
+    """Each baseline kernel: compiled loops, the loops in Python and the numpy reference agree to 1e-12 on
+    random states (vector spaces and Kinova's continuous joints; smc in and out of its layer; pd with full
+    gains; slotine_li with a pending θ̂ step or none, diagonal and full Γ)."""
+    name, ctrl_name, kw = BASELINE_CASES[case]
+    rng = np.random.default_rng(21 + case)
+    for robot in (two_link, panda, hc.presets["kinova"].nominal()):
+        given = dict(kw)
+        if kw.get("Gamma") == "full":
+            A = rng.normal(size=(10 * robot.nv, 10 * robot.nv))
+            given["Gamma"] = 1e-3 * (A @ A.T + np.eye(A.shape[0]))
+        ctrl = _baseline(ctrl_name, robot, **given)
+        assert name != "slotine_step" or ctrl._gamma_k.shape[0] == (1 if "Gamma" not in kw else ctrl.n_params)
+        vector_space = ctrl._vector_space
+        for _ in range(4):
+            args = _kernel_args(name, ctrl, robot, rng, vector_space)
+            results, thetas = [], []
+            for impl in _forms(name):
+                a = [x.copy() if isinstance(x, np.ndarray) else x for x in args]  # slotine_step steps θ̂ in place
+                results.append(_flat(impl(*a)))
+                thetas.append(a[3] if name == "slotine_step" else None)
+            ref = results[2]
+            scale = max(1.0, float(np.abs(ref).max()))
+            for r in results[:2]:
+                np.testing.assert_allclose(r, ref, rtol=0, atol=1e-12 * scale)
+            if name == "slotine_step":
+                for th in thetas[:2]:
+                    np.testing.assert_allclose(th, thetas[2], rtol=0, atol=1e-12 * float(np.abs(thetas[2]).max()))
+                if args[1] == 0.0:  # the pending step was applied
+                    assert not np.array_equal(thetas[2], args[3])
+                else:
+                    np.testing.assert_array_equal(thetas[2], args[3])
+
+
+def test_smc_kernel_saturates_outside_the_layer(two_link):
+    """An independent check of smc_step: the switching row is −M0 K sign(s) outside |s| ≤ Φ, −M0 K s/Φ inside."""
+    ctrl = _baseline("smc", two_link)
+    m, d = two_link.model, two_link.model.createData()
+    q, q_d = np.array([0.3, -0.4]), np.array([0.3, -0.4])
+    M = pin.crba(m, d, q)
+    M = np.triu(M) + np.triu(M, 1).T
+    for v in (np.array([1.0, -2.0]), np.array([0.01, -0.02])):
+        for kind in ("numpy", K.BACKEND):
+            out = K.baseline_kernel("smc_step", kind)(q, v, q_d, np.zeros(2), np.zeros(2), M, np.zeros(2), ctrl._G,
+                                                      np.zeros(0))
+            s = v  # e = 0: s = ė
+            sat = np.clip(s / ctrl.phi, -1.0, 1.0)
+            np.testing.assert_allclose(out[3], -(M @ (ctrl.k * sat)), rtol=1e-13)
+            np.testing.assert_allclose(out[4], s, rtol=0)
+            np.testing.assert_allclose(out[0], out[1] + out[2] + out[3], rtol=1e-15)
+
+
+@pytest.mark.parametrize("robot_name", ["two_link", "panda", "kinova"])
+@pytest.mark.parametrize("name", BASELINES)
+def test_baseline_update_equals_reference(name, robot_name, two_link, panda):
+    """Each baseline's kernel update (compiled and numpy) and its textbook update: torque, every part (same
+    names, same order) and θ̂ over consecutive calls, to 1e-12; the parts as parts_rows gives them too."""
+    robot = {"two_link": two_link, "panda": panda}.get(robot_name) or hc.presets["kinova"].nominal()
+    kw = {"true_params": robot} if name == "slotine_li" else {}
+    ref = _baseline(name, robot, **kw).use_kernel("reference")
+    assert ref.kernel == "reference" and ref.parts_rows() is None
+    for kind in ("numpy", K.BACKEND):
+        fast = _baseline(name, robot, **kw).use_kernel(kind)
+        ref.reset()
+        assert fast.kernel == kind
+        rng = np.random.default_rng(6)
+        for k in range(5):
+            x = _random_inputs(robot, rng)
+            tau_f, tau_r = fast.update(1e-3 * k, *x), ref.update(1e-3 * k, *x)
+            scale = max(1.0, float(np.abs(tau_r).max()))
+            np.testing.assert_allclose(tau_f, tau_r, rtol=0, atol=1e-12 * scale)
+            pf, pr = fast.parts(), ref.parts()
+            assert list(pf) == list(pr)
+            for part in pr:
+                np.testing.assert_allclose(pf[part], pr[part], rtol=1e-12, atol=1e-12 * scale, err_msg=part)
+            names, rows, signals = fast.parts_rows()
+            assert {**dict(zip(names, rows)), **signals}.keys() == pf.keys()
+            for part, row in zip(names, rows):
+                np.testing.assert_array_equal(row, pf[part])
+        if name == "slotine_li":
+            np.testing.assert_allclose(fast.theta, ref.theta, rtol=0, atol=1e-12 * float(np.abs(ref.theta).max()))
+            assert not np.array_equal(fast.theta, fast.theta0)  # the adaptation ran
+
+
+def _baseline_runs(name, exp_or_robot, kinds, T):
+    runs = []
+    for kind in kinds:
+        if isinstance(exp_or_robot, hc.Experiment):
+            exp = exp_or_robot
+            runs.append(exp.run(exp.controller(name).use_kernel(kind), progress=False))
+        else:
+            runs.append(_paper_run(_baseline(name, exp_or_robot).use_kernel(kind), exp_or_robot, T=T))
+    return runs
+
+
+@pytest.mark.parametrize("name", BASELINES)
+def test_baseline_whole_runs_agree(name, two_link):
+    """Whole closed-loop runs, kernel vs textbook update: ≤ 1e-9 rad on the paper's perturbed two-link case
+    (2 s) and the Panda preset's experiment (disturbance, limits; 0.5 s), logged parts included."""
+    kinds = (K.BACKEND, "numpy", "reference")
+    for target, T in ((two_link, 2.0), (hc.presets["panda"].experiment(T=0.5), 0.5)):
+        *fast, ref = _baseline_runs(name, target, kinds, T)
+        for run in fast:
+            assert len(run.t) == len(ref.t) and ref.t[-1] == pytest.approx(T)
+            assert np.abs(run.q - ref.q).max() <= 1e-9
+            assert run.parts.keys() == ref.parts.keys() and run.signals.keys() == ref.signals.keys()
+            for part in ref.parts:
+                scale = max(1.0, float(np.abs(ref.parts[part]).max()))
+                np.testing.assert_allclose(run.parts[part], ref.parts[part], rtol=0, atol=1e-7 * scale, err_msg=part)
+
+
+def test_baseline_kernel_choice_errors_and_copies(two_link):
+    """use_kernel names the valid kinds; deepcopy and pickle keep the kernel (and slotine_li's pending step)."""
+    import copy
+    import pickle
+
+    ctrl = _baseline("slotine_li", two_link)
+    assert ctrl.kernel == K.KernelChoice.AUTO[K.BACKEND]
+    with pytest.raises(hc.errors.ParameterError, match="one of"):
+        ctrl.use_kernel("fortran")
+    rng = np.random.default_rng(12)
+    xs = [_random_inputs(two_link, rng) for _ in range(4)]
+    ctrl.update(0.0, *xs[0])
+    clones = [copy.deepcopy(ctrl), pickle.loads(pickle.dumps(ctrl))]
+    for c in clones:
+        assert c.kernel == ctrl.kernel and c.parts().keys() == ctrl.parts().keys()
+    for k, x in enumerate(xs[1:], start=1):
+        tau = ctrl.update(1e-3 * k, *x)
+        for c in clones:
+            np.testing.assert_array_equal(c.update(1e-3 * k, *x), tau)
+
+
+@pytest.mark.parametrize("name", BASELINES)
+def test_baseline_switching_kernels_mid_run(name, two_link):
+    """reference → kernel → numpy → reference within one run (slotine_li's pending θ̂ step crosses over)."""
+    rng = np.random.default_rng(13)
+    xs = [_random_inputs(two_link, rng) for _ in range(6)]
+    mixed, ref = _baseline(name, two_link), _baseline(name, two_link).use_kernel("reference")
+    for k, x in enumerate(xs):
+        mixed.use_kernel(("reference", "auto", "numpy", "reference", K.BACKEND, "reference")[k])
+        tau_r = ref.update(1e-3 * k, *x)
+        np.testing.assert_allclose(mixed.update(1e-3 * k, *x), tau_r, rtol=0, atol=1e-12 * np.abs(tau_r).max())
+    if name == "slotine_li":
+        np.testing.assert_allclose(mixed.theta, ref.theta, rtol=0, atol=1e-12 * np.abs(ref.theta).max())
+
+
+def test_baseline_numpy_fallback_without_numba():
+    """With numba hidden: the baselines run the textbook update ("auto"), the numpy kernels agree with it, and
+    asking for numba's names the extra to install."""
+    code = """
+import sys
+sys.modules["numba"] = None
+import numpy as np, hybridctl as hc
+from hybridctl.controllers import _kernels
+assert _kernels.BACKEND == "numpy", _kernels.BACKEND
+rob = hc.load_model("two_link", load_geometry=False)
+ref_traj = hc.trajectories.paper_two_link()
+for name in ("smc", "pd", "slotine_li"):
+    auto = hc.controllers.make(name, rob)
+    assert auto.kernel == "reference", (name, auto.kernel)
+    try:
+        auto.use_kernel("numba")
+    except hc.errors.OptionalDependencyError as exc:
+        assert "hybridctl[fast]" in str(exc)
+    else:
+        raise AssertionError("use_kernel('numba') without numba")
+    a = hc.simulate(rob, hc.controllers.make(name, rob).use_kernel("numpy"), ref_traj, T=0.5, progress=False)
+    b = hc.simulate(rob, auto, ref_traj, T=0.5, progress=False)
+    assert np.abs(a.q - b.q).max() <= 1e-9, name
+print("baseline fallback ok")
+"""
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300, cwd=ROOT)
+    assert out.returncode == 0, out.stderr
+    assert "baseline fallback ok" in out.stdout
+
+
+@numba_only
+def test_baseline_kernels_are_compiled(two_link):
+    for name in K.BASELINE_KERNELS:
+        assert hasattr(K.baseline_kernel(name, "numba"), "signatures"), name
+    for name in BASELINES:
+        assert _baseline(name, two_link).kernel == "numba"

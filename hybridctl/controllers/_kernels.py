@@ -28,6 +28,14 @@ first compile, about 2 s, happens once per machine). numba is optional (``pip in
 "hybridctl[fast]"``): without it, or with ``HYBRIDCTL_KERNELS=numpy``, :data:`BACKEND` is ``"numpy"``
 and the reference runs. The two agree to 1e-12 on random states (tests/test_kernels.py).
 
+The baselines (:mod:`~hybridctl.controllers.sliding_mode`, :mod:`~hybridctl.controllers.pd_gravity`,
+:mod:`~hybridctl.controllers.slotine_li`) have the same two forms of the arithmetic around their
+Pinocchio calls (:data:`BASELINE_KERNELS`): smc's τ = M0 q̈_d + H0 − M0 (Kv ė + Kp e) − M0 K sat(s/Φ) on
+crba's upper triangle (not one rnea: its parts need the three M0 products apart), pd's G0 − K_P e − K_D ė,
+and Slotine–Li's references before its three regressor calls and, after them, the θ̂ step, Y θ̂, K_D s,
+Yᵀ s and ‖θ̂‖. :class:`KernelChoice` gives them ``use_kernel``; without numba they run their textbook
+update, which in numpy is faster than the vectorised references (benchmarks/bench_controllers.py).
+
 The plant's lean step (:class:`~hybridctl.plants.PinocchioPlant` on arms whose joints are all revolute
 or prismatic) uses :func:`rk4_stage_loops`, :func:`rk4_finish_loops` and :func:`clamp_loops` the same
 way: the RK4 stage arithmetic, the divergence check and the torque clamp in three small calls per
@@ -505,6 +513,248 @@ def ctc_accel_loops(q, v, q_d, v_d, a_d, kp, kv):
     return out
 
 
+# -- the baselines: sliding mode on CTC, PD + gravity, Slotine–Li (the arithmetic around their Pinocchio calls) --
+#: Rows of :func:`smc_step`'s result; rows 1–4 are SlidingMode.parts(), in its order.
+SMC_ROWS = ("tau", "feedforward", "feedback", "switching", "s")
+#: Rows of :func:`pd_step`'s result; rows 1–2 are PDGravity.parts().
+PD_ROWS = ("tau", "feedforward", "feedback")
+#: Rows of :func:`slotine_reference`'s result (what the three regressor calls need, and s).
+SL_REFERENCE_ROWS = ("v_r", "a_r", "s", "v_plus", "v_minus")
+#: Rows of :func:`slotine_step`'s first result; rows 1–3 are SlotineLi.parts()'s arrays.
+SL_ROWS = ("tau", "feedforward", "feedback", "s")
+
+
+def smc_step_numpy(q, v, q_d, v_d, a_d, M, H, G, e):
+    """Sliding mode on CTC: τ = M0 q̈_d + H0 − M0 (Kv ė + Kp e) − M0 K sat(s/Φ), s = ė + Λ e, as the rows of
+    :data:`SMC_ROWS`, vectorised numpy. ``G`` (5, n): the rows kp, kv, Λ, K, 1/Φ; ``M`` from crba (its upper
+    triangle is read), ``H`` from nonLinearEffects; ``e`` = q ⊖ q_d, or empty where e = q − q_d."""
+    if e.shape[0] == 0:
+        e = q - q_d
+    edot = v - v_d
+    M0 = np.triu(M) + np.triu(M, 1).T
+    s = edot + G[2] * e
+    out = np.empty((5, v.shape[0]))
+    out[1] = M0 @ a_d + H
+    out[2] = -(M0 @ (G[1] * edot + G[0] * e))
+    out[3] = -(M0 @ (G[3] * np.minimum(np.maximum(s * G[4], -1.0), 1.0)))
+    out[0] = out[1] + out[2] + out[3]
+    out[4] = s
+    return out
+
+
+def smc_step_loops(q, v, q_d, v_d, a_d, M, H, G, e):
+    """:func:`smc_step_numpy` in explicit loops."""
+    n = v.shape[0]
+    out = np.empty((5, n))
+    fb = np.empty(n)
+    sw = np.empty(n)
+    for i in range(n):
+        ei = q[i] - q_d[i] if e.shape[0] == 0 else e[i]
+        ed = v[i] - v_d[i]
+        s = ed + G[2, i] * ei
+        out[4, i] = s
+        fb[i] = G[1, i] * ed + G[0, i] * ei
+        sw[i] = G[3, i] * min(max(s * G[4, i], -1.0), 1.0)
+    for i in range(n):
+        ff = 0.0
+        b = 0.0
+        w = 0.0
+        for j in range(n):
+            mij = M[i, j] if j >= i else M[j, i]
+            ff += mij * a_d[j]
+            b += mij * fb[j]
+            w += mij * sw[j]
+        out[1, i] = ff + H[i]
+        out[2, i] = -b
+        out[3, i] = -w
+        out[0, i] = out[1, i] + out[2, i] + out[3, i]
+    return out
+
+
+def pd_step_numpy(q, v, q_d, v_d, g, Kp, Kv, e):
+    """PD + gravity: τ = G0 − (K_P e + K_D ė) as the rows of :data:`PD_ROWS`; ``g`` = G0(q) from
+    computeGeneralizedGravity, ``Kp``, ``Kv`` (n, n); ``e`` = q ⊖ q_d, or empty where e = q − q_d."""
+    if e.shape[0] == 0:
+        e = q - q_d
+    out = np.empty((3, v.shape[0]))
+    out[1] = g
+    out[2] = -(Kp @ e + Kv @ (v - v_d))
+    out[0] = out[1] + out[2]
+    return out
+
+
+def pd_step_loops(q, v, q_d, v_d, g, Kp, Kv, e):
+    """:func:`pd_step_numpy` in explicit loops."""
+    n = v.shape[0]
+    out = np.empty((3, n))
+    ee = np.empty(n)
+    ed = np.empty(n)
+    for j in range(n):
+        ee[j] = q[j] - q_d[j] if e.shape[0] == 0 else e[j]
+        ed[j] = v[j] - v_d[j]
+    for i in range(n):
+        ap = 0.0
+        av = 0.0
+        for j in range(n):
+            ap += Kp[i, j] * ee[j]
+            av += Kv[i, j] * ed[j]
+        out[1, i] = g[i]
+        out[2, i] = -(ap + av)
+        out[0, i] = out[1, i] + out[2, i]
+    return out
+
+
+def slotine_reference_numpy(q, v, q_d, v_d, a_d, Lam, e):
+    """Slotine–Li's references: q̇_r = q̇_d − Λ e, q̈_r = q̈_d − Λ ė, s = q̇ − q̇_r, and q̇ ± q̇_r (the
+    polarised regressor's velocities), as the rows of :data:`SL_REFERENCE_ROWS`; ``Lam`` (n, n)."""
+    if e.shape[0] == 0:
+        e = q - q_d
+    out = np.empty((5, v.shape[0]))
+    out[0] = v_d - Lam @ e
+    out[1] = a_d - Lam @ (v - v_d)
+    out[2] = v - out[0]
+    out[3] = v + out[0]
+    out[4] = v - out[0]
+    return out
+
+
+def slotine_reference_loops(q, v, q_d, v_d, a_d, Lam, e):
+    """:func:`slotine_reference_numpy` in explicit loops."""
+    n = v.shape[0]
+    out = np.empty((5, n))
+    ee = np.empty(n)
+    ed = np.empty(n)
+    for j in range(n):
+        ee[j] = q[j] - q_d[j] if e.shape[0] == 0 else e[j]
+        ed[j] = v[j] - v_d[j]
+    for i in range(n):
+        le = 0.0
+        ld = 0.0
+        for j in range(n):
+            le += Lam[i, j] * ee[j]
+            ld += Lam[i, j] * ed[j]
+        vr = v_d[i] - le
+        out[0, i] = vr
+        out[1, i] = a_d[i] - ld
+        out[2, i] = v[i] - vr
+        out[3, i] = v[i] + vr
+        out[4, i] = v[i] - vr
+    return out
+
+
+def slotine_step_numpy(t, t_prev, YTs_prev, theta, Y1, Y2, Y3, s, KD, gamma):
+    """Slotine–Li's step after its regressor calls: θ̂ −= (t − t_prev) Γ YTs_prev when t > t_prev (in place;
+    t_prev = inf: nothing pending), Y = Y1 + ¼ Y2 − ¼ Y3, τ = Y θ̂ − K_D s. Returns (rows of :data:`SL_ROWS`,
+    Yᵀ s (p,), ‖θ̂‖). ``gamma``: (1, p), Γ's diagonal, or (p, p)."""
+    if t > t_prev:
+        theta -= (t - t_prev) * (gamma[0] * YTs_prev if gamma.shape[0] == 1 else gamma @ YTs_prev)
+    Y = Y1 + 0.25 * Y2
+    Y -= 0.25 * Y3
+    out = np.empty((4, s.shape[0]))
+    out[1] = Y @ theta
+    out[2] = -(KD @ s)
+    out[3] = s
+    out[0] = out[1] + out[2]
+    return out, Y.T @ s, math.sqrt(theta @ theta)
+
+
+def slotine_step_loops(t, t_prev, YTs_prev, theta, Y1, Y2, Y3, s, KD, gamma):
+    """:func:`slotine_step_numpy` in explicit loops (Y is never formed: each entry is used where it is made)."""
+    n, p = Y1.shape
+    if t > t_prev:
+        dt = t - t_prev
+        for j in range(p):
+            if gamma.shape[0] == 1:
+                g = gamma[0, j] * YTs_prev[j]
+            else:
+                g = 0.0
+                for k in range(p):
+                    g += gamma[j, k] * YTs_prev[k]
+            theta[j] -= dt * g
+    out = np.empty((4, n))
+    YTs = np.zeros(p)
+    for i in range(n):
+        ff = 0.0
+        for j in range(p):
+            y = Y1[i, j] + 0.25 * Y2[i, j]
+            y = y - 0.25 * Y3[i, j]
+            ff += y * theta[j]
+            YTs[j] += y * s[i]
+        fb = 0.0
+        for j in range(n):
+            fb += KD[i, j] * s[j]
+        out[1, i] = ff
+        out[2, i] = -fb
+        out[3, i] = s[i]
+        out[0, i] = ff - fb
+    sq = 0.0
+    for j in range(p):
+        sq += theta[j] * theta[j]
+    return out, YTs, math.sqrt(sq)
+
+
+#: Each baseline kernel's two forms: {name: (numpy reference, loops)}; :func:`baseline_kernel` picks one.
+BASELINE_KERNELS = {"smc_step": ("smc_step_numpy", "smc_step_loops"),
+                    "pd_step": ("pd_step_numpy", "pd_step_loops"),
+                    "slotine_reference": ("slotine_reference_numpy", "slotine_reference_loops"),
+                    "slotine_step": ("slotine_step_numpy", "slotine_step_loops")}
+
+
+def baseline_kernel(name: str, kind: str):
+    """The kernel ``name`` of :data:`BASELINE_KERNELS` as ``kind`` runs it: ``"numba"`` the compiled loops,
+    ``"numpy"`` the numpy reference."""
+    numpy_form, loops = BASELINE_KERNELS[name]
+    return globals()[loops if kind == "numba" else numpy_form]
+
+
+class KernelChoice:
+    """``use_kernel`` / ``kernel`` of a baseline controller whose update() runs the kernels above.
+
+    A subclass sets ``_KERNEL_NAMES`` (the :data:`BASELINE_KERNELS` its update calls) and implements
+    ``_update_reference`` (the textbook update) and ``_pack()`` (its packed constants, rebuilt on every
+    :meth:`use_kernel`). ``self._steps`` is None for the reference update, else {name: kernel}.
+    """
+
+    _KERNEL_NAMES: tuple = ()
+    #: What "auto" selects: numba's loops where numba is installed, else the textbook update (which, in numpy,
+    #: is faster than the kernels' vectorised reference: benchmarks/bench_controllers.py).
+    AUTO = {"numba": "numba", "numpy": "reference"}
+
+    def _select(self, kind: str) -> None:
+        self.kernel = kind
+        self._steps = None if kind == "reference" else {k: baseline_kernel(k, kind) for k in self._KERNEL_NAMES}
+        self._out = None
+
+    def use_kernel(self, kind: str = "auto"):
+        """Choose how update() computes: ``"numba"`` (the compiled loops), ``"numpy"`` (their numpy reference),
+        ``"reference"`` (the textbook update) or ``"auto"`` (the default: numba's where installed, else the
+        textbook update). All give the same torques and parts to rounding (tests/test_kernels.py). Returns self."""
+        kinds = ("auto", "numba", "numpy", "reference")
+        if kind not in kinds:
+            from ..errors import ParameterError
+
+            raise ParameterError(f"kernel must be one of {kinds}, got {kind!r}")
+        if kind == "numba" and BACKEND != "numba":
+            from ..errors import OptionalDependencyError
+
+            raise OptionalDependencyError('the "numba" kernel needs numba: pip install "hybridctl[fast]"')
+        self._pack()
+        self._select(self.AUTO[BACKEND] if kind == "auto" else kind)
+        return self
+
+    def __getstate__(self) -> dict:
+        """For copy and pickle: the kernels are looked up again, not copied."""
+        state = self.__dict__.copy()
+        state.pop("_steps", None)
+        return state
+
+    def __setstate__(self, state: dict) -> None:
+        self.__dict__.update(state)
+        out = self._out
+        self._select(self.kernel)
+        self._out = out
+
+
 # -- the plant's RK4 on a vector space (PinocchioPlant's lean step) ----------------------------------------
 #: Rows of the plant's RK4 work array: q, v, the stage's (q, v), a1, a2, a3, v2, v3, v4.
 RK_Q, RK_V, RK_QS, RK_VS, RK_A1, RK_A2, RK_A3, RK_V2, RK_V3, RK_V4 = range(10)
@@ -618,7 +868,7 @@ def clamp_batch_loops(TAU_CMD, LIM, COUNT, EXCESS, active, TAU):
 _HELPERS = ("_law_step_loops", "_law_columns_loops", "_clip_columns_loops", "_law_frobenius_loops", "_matvec_add",
             "_sym_matvec", "_offsets_loops", "_command_loops", "_hidden_loops", "_switching_loops", "_network_loops",
             "hybrid_step_loops", "ctc_accel_loops", "rk4_start_loops", "rk4_stage_loops", "rk4_finish_loops",
-            "clamp_loops")
+            "clamp_loops", "smc_step_loops", "pd_step_loops", "slotine_reference_loops", "slotine_step_loops")
 #: The lockstep kernels (:data:`BATCH_KERNELS` when numba is there).
 _BATCH = ("hybrid_step_batch_loops", "ctc_accel_batch_loops", "rk4_stage_batch_loops", "rk4_finish_batch_loops",
           "clamp_batch_loops")
@@ -659,4 +909,6 @@ BACKEND, hybrid_step, ctc_accel, PLANT_KERNELS, BATCH_KERNELS = _compile()
 __all__ = ["BACKEND", "BLOCKS", "ROWS", "pack_constants", "block", "new_state", "forget_pending", "norm", "weights",
            "set_weights", "error_slot", "hybrid_step", "hybrid_step_numpy", "hybrid_step_loops", "ctc_accel",
            "ctc_accel_numpy", "ctc_accel_loops", "PLANT_KERNELS", "BATCH_KERNELS", "rk4_start_loops", "rk4_stage_loops",
-           "rk4_finish_loops", "clamp_loops"]
+           "rk4_finish_loops", "clamp_loops", "SMC_ROWS", "PD_ROWS", "SL_REFERENCE_ROWS", "SL_ROWS", "smc_step_numpy",
+           "smc_step_loops", "pd_step_numpy", "pd_step_loops", "slotine_reference_numpy", "slotine_reference_loops",
+           "slotine_step_numpy", "slotine_step_loops", "BASELINE_KERNELS", "baseline_kernel", "KernelChoice"]

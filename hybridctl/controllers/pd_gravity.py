@@ -49,13 +49,14 @@ from .._validate import as_spd, as_vector, positive
 from ..errors import ParameterError
 from ..models import RobotModel, as_robot_model
 from ..protocol import ControllerBase
-from . import sizing
+from . import _kernels, sizing
 from ._common import (
     CTC_KP,
     CTC_KV,
     check_keywords,
     exclusive,
     home_inertia_diagonal,
+    is_vector_space,
     model_description,
     symmetric_mass_matrix,
 )
@@ -65,7 +66,7 @@ from ._common import (
 PD_FRACTION = 0.25
 
 
-class PDGravity(ControllerBase):
+class PDGravity(_kernels.KernelChoice, ControllerBase):
     """PD plus gravity compensation on the nominal model (Takegaki & Arimoto 1981):
 
         τ = G0(q) − K_P e − K_D ė,   e = q ⊖ q_d,  ė = q̇ − q̇_d.
@@ -101,6 +102,14 @@ class PDGravity(ControllerBase):
         self.Kp = as_spd(kp_d if Kp is None else Kp, n, "Kp")
         self.Kv = as_spd(kv_d if Kv is None else Kv, n, "Kv")
         self._last: dict = {}
+        self._empty = np.zeros(0)  # "e = q − q_d" for the kernel
+        self._vector_space = is_vector_space(self.model)
+        self.use_kernel("auto")
+
+    _KERNEL_NAMES = ("pd_step",)
+
+    def _pack(self) -> None:
+        """Nothing to pack: the kernel takes K_P, K_D as they are."""
 
     @classmethod
     def from_ctc_gains(cls, model, Kp=CTC_KP, Kv=CTC_KV, *, coupled=False, **kwargs) -> PDGravity:
@@ -129,7 +138,19 @@ class PDGravity(ControllerBase):
         return d * kp, d * kv
 
     def update(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
-        """τ = G0(q) − K_P e − K_D ė, shape (nv,) [N·m]."""
+        """τ = G0(q) − K_P e − K_D ė, shape (nv,) [N·m]; by computeGeneralizedGravity and one kernel call
+        (:meth:`use_kernel`)."""
+        steps = self._steps
+        if steps is None:
+            return self._update_reference(t, q, v, q_d, v_d, a_d)
+        e = self._empty if self._vector_space else pin.difference(self.model, q_d, q)
+        out = self._out = steps["pd_step"](q, v, q_d, v_d, pin.computeGeneralizedGravity(self.model, self.data, q),
+                                           self.Kp, self.Kv, e)
+        return out[0]
+
+    def _update_reference(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
+        """update() in the textbook form, each term in numpy."""
+        self._out = None
         e, edot = pin.difference(self.model, q_d, q), v - v_d
         g = pin.computeGeneralizedGravity(self.model, self.data, q).copy()
         fb = -(self.Kp @ e + self.Kv @ edot)
@@ -138,7 +159,16 @@ class PDGravity(ControllerBase):
 
     def parts(self) -> dict:
         """``feedforward`` = G0(q) and ``feedback`` = −K_P e − K_D ė of the last update, each (nv,)."""
-        return dict(self._last)
+        out = self._out
+        if out is None:
+            return dict(self._last)
+        return {"feedforward": out[1], "feedback": out[2]}
+
+    def parts_rows(self):
+        """The last update's parts as ``(names, rows (2, n), {})`` (one copy in the simulator's log); None after
+        a textbook update."""
+        out = self._out
+        return None if out is None else (_kernels.PD_ROWS[1:], out[1:], {})
 
     def describe(self) -> dict:
         """Name and gains, JSON-serialisable."""

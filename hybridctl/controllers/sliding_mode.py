@@ -20,7 +20,17 @@ from .._validate import per_joint, positive
 from ..errors import ParameterError, ShapeError
 from ..models import RobotModel, as_robot_model
 from ..protocol import ControllerBase
-from ._common import CTC_KP, CTC_KV, check_keywords, diagonal_of, exclusive, model_description, symmetric_mass_matrix
+from . import _kernels
+from ._common import (
+    CTC_KP,
+    CTC_KV,
+    check_keywords,
+    diagonal_of,
+    exclusive,
+    is_vector_space,
+    model_description,
+    symmetric_mass_matrix,
+)
 from .ctc import check_gains, ctc_roots
 from .sizing import PERIOD_FRACTION
 
@@ -44,7 +54,7 @@ def factor_ctc_gains(Kp=CTC_KP, Kv=CTC_KV) -> tuple[np.ndarray, np.ndarray]:
     return lam, kp / lam
 
 
-class SlidingMode(ControllerBase):
+class SlidingMode(_kernels.KernelChoice, ControllerBase):
     """Computed torque with a boundary-layer sliding-mode term (Slotine & Li, *Applied Nonlinear
     Control*, 1991, ch. 7 "Sliding control"):
 
@@ -128,6 +138,15 @@ class SlidingMode(ControllerBase):
         self._inv_phi = 1.0 / self.phi
         self._lower = np.tril_indices(n, -1)
         self._last: dict = {}
+        self._empty = np.zeros(0)  # "e = q − q_d" for the kernel
+        self._vector_space = is_vector_space(self.model)
+        self.use_kernel("auto")
+
+    _KERNEL_NAMES = ("smc_step",)
+
+    def _pack(self) -> None:
+        """The kernel's constants: the rows kp, kv, Λ, K, 1/Φ."""
+        self._G = np.vstack([self._kp, self._kv, self.lam, self.k, self._inv_phi])
 
     @classmethod
     def from_ctc_gains(cls, model, Kp=CTC_KP, Kv=CTC_KV, **kwargs) -> SlidingMode:
@@ -141,7 +160,24 @@ class SlidingMode(ControllerBase):
         return edot + self.lam * e
 
     def update(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
-        """τ = M0 (q̈_d − Kv ė − Kp e − K sat(s/Φ)) + H0, shape (nv,) [N·m]."""
+        """τ = M0 (q̈_d − Kv ė − Kp e − K sat(s/Φ)) + H0, shape (nv,) [N·m].
+
+        By the kernel (:meth:`use_kernel`): crba, nonLinearEffects and one compiled call that reads crba's
+        upper triangle (no symmetrised copy). Not one rnea: the parts need M0 q̈_d + H0, M0 (Kv ė + Kp e) and
+        M0 K sat(s/Φ) apart, which the mass matrix gives for the cost of one rnea.
+        """
+        steps = self._steps
+        if steps is None:
+            return self._update_reference(t, q, v, q_d, v_d, a_d)
+        e = self._empty if self._vector_space else pin.difference(self.model, q_d, q)
+        m, d = self.model, self.data
+        out = self._out = steps["smc_step"](q, v, q_d, v_d, a_d, pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v),
+                                            self._G, e)
+        return out[0]
+
+    def _update_reference(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
+        """update() in the textbook form: the symmetrised M0 and each term in numpy."""
+        self._out = None
         e, edot = pin.difference(self.model, q_d, q), v - v_d
         s = edot + self.lam * e
         M = symmetric_mass_matrix(self.model, self.data, q, self._lower)
@@ -154,7 +190,16 @@ class SlidingMode(ControllerBase):
 
     def parts(self) -> dict:
         """``feedforward`` = M0 q̈_d + H0, ``feedback`` = −M0 (Kv ė + Kp e), ``switching`` = −M0 K sat(s/Φ), and s."""
-        return dict(self._last)
+        out = self._out
+        if out is None:
+            return dict(self._last)
+        return {"feedforward": out[1], "feedback": out[2], "switching": out[3], "s": out[4]}
+
+    def parts_rows(self):
+        """The last update's parts as ``(names, rows (4, n), {})``, the values of :meth:`parts` in one array (the
+        simulator logs it in one copy); None after a textbook update."""
+        out = self._out
+        return None if out is None else (_kernels.SMC_ROWS[1:], out[1:], {})
 
     def describe(self) -> dict:
         """Name and gains, JSON-serialisable."""

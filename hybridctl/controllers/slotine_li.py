@@ -43,6 +43,7 @@ Lyapunov argument does not apply to it (the adaptive law still runs).
 
 from __future__ import annotations
 
+import math
 import warnings
 
 import numpy as np
@@ -52,8 +53,16 @@ from .._validate import as_spd, as_vector, per_joint, positive
 from ..errors import ParameterError
 from ..models import RobotModel, as_robot_model
 from ..protocol import ControllerBase
-from . import sizing
-from ._common import CTC_KP, CTC_KV, check_keywords, exclusive, home_inertia_diagonal, model_description
+from . import _kernels, sizing
+from ._common import (
+    CTC_KP,
+    CTC_KV,
+    check_keywords,
+    exclusive,
+    home_inertia_diagonal,
+    is_vector_space,
+    model_description,
+)
 from .sliding_mode import factor_ctc_gains
 
 #: The largest default adaptation gain Γ (× I), see :func:`adaptation_gain`.
@@ -93,7 +102,7 @@ def slotine_li_regressor(model: pin.Model, data: pin.Data, q, v, v_r, a_r) -> np
     return Y
 
 
-class SlotineLi(ControllerBase):
+class SlotineLi(_kernels.KernelChoice, ControllerBase):
     """The adaptive controller of Slotine & Li (1987), "On the adaptive control of robot manipulators",
     Int. J. Robotics Research 6(3):49–59 (also *Applied Nonlinear Control* §9.2):
 
@@ -154,7 +163,16 @@ class SlotineLi(ControllerBase):
         self.Gamma_inv = np.diag(1.0 / self._gamma_diag) if self._gamma_diag is not None else np.linalg.inv(G)
         self.theta0 = self.theta_nominal.copy() if theta0 is None else as_vector(theta0, p, "theta0")
         self.true_params = None if true_params is None else self._as_true_params(true_params)
+        self._empty, self._zero, self._zero_p = np.zeros(0), np.zeros(n), np.zeros(p)
+        self._vector_space = is_vector_space(self.model)
+        self.use_kernel("auto")
         self.reset()
+
+    _KERNEL_NAMES = ("slotine_reference", "slotine_step")
+
+    def _pack(self) -> None:
+        """Γ as the kernel takes it: its diagonal as one row (1, p), or the (p, p) matrix."""
+        self._gamma_k = self._gamma_diag[None, :].copy() if self._gamma_diag is not None else self.Gamma
 
     @classmethod
     def from_ctc_gains(cls, model, Kp=CTC_KP, Kv=CTC_KV, **kwargs) -> SlotineLi:
@@ -186,6 +204,7 @@ class SlotineLi(ControllerBase):
         self.theta = self.theta0.copy()
         self._pending = None
         self._last = {}
+        self._out = None
 
     def _gamma_times(self, x: np.ndarray) -> np.ndarray:
         return self._gamma_diag * x if self._gamma_diag is not None else self.Gamma @ x
@@ -202,7 +221,35 @@ class SlotineLi(ControllerBase):
         return slotine_li_regressor(self.model, self.data, q, v, v_r, a_r)
 
     def update(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
-        """τ = Y θ̂ − K_D s, shape (nv,) [N·m]; θ̂ first advanced over the elapsed period."""
+        """τ = Y θ̂ − K_D s, shape (nv,) [N·m]; θ̂ first advanced over the elapsed period.
+
+        By the kernels (:meth:`use_kernel`): one call for q̇_r, q̈_r, s and q̇ ± q̇_r, the three
+        ``computeJointTorqueRegressor`` calls of :func:`slotine_li_regressor`, and one call for the θ̂ step,
+        Y = Y1 + ¼ (Y2 − Y3) (as the textbook form rounds it), Y θ̂, K_D s, Yᵀ s and ‖θ̂‖.
+        """
+        steps = self._steps
+        if steps is None:
+            return self._update_reference(t, q, v, q_d, v_d, a_d)
+        e = self._empty if self._vector_space else pin.difference(self.model, q_d, q)
+        r = steps["slotine_reference"](q, v, q_d, v_d, a_d, self.Lambda, e)
+        m, d, zero = self.model, self.data, self._zero
+        Y1 = pin.computeJointTorqueRegressor(m, d, q, zero, r[1])
+        Y2 = pin.computeJointTorqueRegressor(m, d, q, r[3], zero)
+        Y3 = pin.computeJointTorqueRegressor(m, d, q, r[4], zero)
+        t_prev, YTs = (math.inf, self._zero_p) if self._pending is None else self._pending
+        out, YTs, norm = steps["slotine_step"](t, t_prev, YTs, self.theta, Y1, Y2, Y3, r[2], self.KD, self._gamma_k)
+        self._pending = (t, YTs)
+        signals = {"theta_norm": norm}
+        if self.true_params is not None:
+            err = self.theta - self.true_params
+            signals["theta_err"] = float(np.sqrt(err @ err))
+            signals["lyapunov"] = self._lyapunov(q, out[3], err, self.true_params)
+        self._out, self._last = out, signals
+        return out[0]
+
+    def _update_reference(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
+        """update() in the textbook form: :func:`slotine_li_regressor` and each term in numpy."""
+        self._out = None
         if self._pending is not None:
             t_prev, YTs = self._pending
             if t > t_prev:
@@ -223,7 +270,16 @@ class SlotineLi(ControllerBase):
 
     def parts(self) -> dict:
         """``feedforward`` = Y θ̂, ``feedback`` = −K_D s, s (each (nv,)), ‖θ̂‖ and, with true_params, ‖θ̂ − θ‖ and V."""
-        return dict(self._last)
+        out = self._out
+        if out is None:
+            return dict(self._last)
+        return {"feedforward": out[1], "feedback": out[2], "s": out[3], **self._last}
+
+    def parts_rows(self):
+        """The last update's parts as ``(names, rows (3, n), scalar signals)``, the values of :meth:`parts` (one
+        copy in the simulator's log); None after a textbook update."""
+        out = self._out
+        return None if out is None else (_kernels.SL_ROWS[1:], out[1:], self._last)
 
     def _lyapunov(self, q, s, theta_err, theta) -> float:
         zero = np.zeros(self.nv)

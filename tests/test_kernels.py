@@ -360,7 +360,7 @@ def _kernel_args(name, ctrl, robot, rng, vector_space):
     if name == "slotine_reference":
         return q, v, q_d, v_d, a_d, ctrl.Lambda, e
     n, p = robot.nv, ctrl.n_params
-    Ys = [rng.normal(size=(n, p)) for _ in range(3)]
+    Ys = [rng.normal(size=(n, p)) for _ in range(2)]
     pending = rng.uniform() < 0.7
     return (1e-3, 0.0 if pending else np.inf, rng.normal(size=p), ctrl.theta0 + 0.1 * rng.normal(size=p), *Ys,
             rng.normal(size=n), ctrl.KD, ctrl._gamma_k)
@@ -561,3 +561,27 @@ def test_baseline_kernels_are_compiled(two_link):
         assert hasattr(K.baseline_kernel(name, "numba"), "signatures"), name
     for name in BASELINES:
         assert _baseline(name, two_link).kernel == "numba"
+
+
+@pytest.mark.parametrize("robot_name", ["two_link", "panda", "kinova"])
+def test_two_call_polarisation_equals_the_regressor(robot_name, two_link, panda):
+    """The kernel update's two regressor calls, 3/2 Y(q, x₊, q̈_r) − 1/2 Y(q, x₋, q̈_r), equal the three-call
+    slotine_li_regressor (checked against M q̈_r + C q̇_r + G in tests/test_baselines.py) to 1e-12, also
+    applied to the parameters."""
+    from hybridctl.controllers.slotine_li import dynamic_parameters, slotine_li_regressor
+
+    robot = {"two_link": two_link, "panda": panda}.get(robot_name) or hc.presets["kinova"].nominal()
+    m, d, theta = robot.model, robot.model.createData(), dynamic_parameters(robot)
+    ctrl = _baseline("slotine_li", robot)
+    rng = np.random.default_rng(14)
+    w1, w2, _, _ = K.SL_WEIGHTS
+    for _ in range(10):
+        q, v, q_d, v_d, a_d = _random_inputs(robot, rng)
+        e = np.zeros(0) if ctrl._vector_space else pin.difference(m, q_d, q)
+        v_r, a_r, s, x_plus, x_minus = K.slotine_reference_numpy(q, v, q_d, v_d, a_d, ctrl.Lambda, e)
+        Y = slotine_li_regressor(m, d, q, v, v_r, a_r)
+        Y2 = w1 * pin.computeJointTorqueRegressor(m, d, q, x_plus, a_r) \
+            + w2 * pin.computeJointTorqueRegressor(m, d, q, x_minus, a_r)
+        np.testing.assert_allclose(Y2, Y, rtol=0, atol=1e-12 * np.abs(Y).max())
+        np.testing.assert_allclose(Y2 @ theta, Y @ theta, rtol=0, atol=1e-12 * np.abs(Y @ theta).max())
+        np.testing.assert_array_equal(s, v - v_r)

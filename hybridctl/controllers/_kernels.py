@@ -32,9 +32,10 @@ The baselines (:mod:`~hybridctl.controllers.sliding_mode`, :mod:`~hybridctl.cont
 :mod:`~hybridctl.controllers.slotine_li`) have the same two forms of the arithmetic around their
 Pinocchio calls (:data:`BASELINE_KERNELS`): smc's τ = M0 q̈_d + H0 − M0 (Kv ė + Kp e) − M0 K sat(s/Φ) on
 crba's upper triangle (not one rnea: its parts need the three M0 products apart), pd's G0 − K_P e − K_D ė,
-and Slotine–Li's references before its three regressor calls and, after them, the θ̂ step, Y θ̂, K_D s,
-Yᵀ s and ‖θ̂‖. :class:`KernelChoice` gives them ``use_kernel``; without numba they run their textbook
-update, which in numpy is faster than the vectorised references (benchmarks/bench_controllers.py).
+and Slotine–Li's references before its regressor calls (two, not three: :data:`SL_WEIGHTS`) and, after
+them, the θ̂ step, Y θ̂, K_D s, Yᵀ s and ‖θ̂‖. :class:`KernelChoice` gives them ``use_kernel``; without numba
+they run their textbook update, which in numpy is faster than the vectorised references
+(benchmarks/bench_controllers.py).
 
 The plant's lean step (:class:`~hybridctl.plants.PinocchioPlant` on arms whose joints are all revolute
 or prismatic) uses :func:`rk4_stage_loops`, :func:`rk4_finish_loops` and :func:`clamp_loops` the same
@@ -518,8 +519,14 @@ def ctc_accel_loops(q, v, q_d, v_d, a_d, kp, kv):
 SMC_ROWS = ("tau", "feedforward", "feedback", "switching", "s")
 #: Rows of :func:`pd_step`'s result; rows 1–2 are PDGravity.parts().
 PD_ROWS = ("tau", "feedforward", "feedback")
-#: Rows of :func:`slotine_reference`'s result (what the three regressor calls need, and s).
-SL_REFERENCE_ROWS = ("v_r", "a_r", "s", "v_plus", "v_minus")
+#: Rows of :func:`slotine_reference`'s result: q̇_r, q̈_r, s and the two regressor calls' velocities
+#: (q̇ + q̇_r)/√6, (q̇ − q̇_r)/√2 (:data:`SL_WEIGHTS`).
+SL_REFERENCE_ROWS = ("v_r", "a_r", "s", "x_plus", "x_minus")
+#: Y(q, q̇, q̇_r, q̈_r) = 3/2 Y(q, x₊, q̈_r) − 1/2 Y(q, x₋, q̈_r), x₊ = (q̇ + q̇_r)/√6, x₋ = (q̇ − q̇_r)/√2: the
+#: polarisation of :func:`~hybridctl.controllers.slotine_li.slotine_li_regressor` in two regressor calls
+#: instead of three. Exact: Y(q, x, a) = [M a + h(x) + G] with h quadratic, so G and M q̈_r get 3/2 − 1/2 = 1
+#: and h gets 3/2 h(x₊) − 1/2 h(x₋) = ¼ h(q̇ + q̇_r) − ¼ h(q̇ − q̇_r), the three-call form's.
+SL_WEIGHTS = (1.5, -0.5, 1.0 / math.sqrt(6.0), 1.0 / math.sqrt(2.0))
 #: Rows of :func:`slotine_step`'s first result; rows 1–3 are SlotineLi.parts()'s arrays.
 SL_ROWS = ("tau", "feedforward", "feedback", "s")
 
@@ -605,16 +612,16 @@ def pd_step_loops(q, v, q_d, v_d, g, Kp, Kv, e):
 
 
 def slotine_reference_numpy(q, v, q_d, v_d, a_d, Lam, e):
-    """Slotine–Li's references: q̇_r = q̇_d − Λ e, q̈_r = q̈_d − Λ ė, s = q̇ − q̇_r, and q̇ ± q̇_r (the
-    polarised regressor's velocities), as the rows of :data:`SL_REFERENCE_ROWS`; ``Lam`` (n, n)."""
+    """Slotine–Li's references: q̇_r = q̇_d − Λ e, q̈_r = q̈_d − Λ ė, s = q̇ − q̇_r, and the velocities of the two
+    regressor calls (:data:`SL_WEIGHTS`), as the rows of :data:`SL_REFERENCE_ROWS`; ``Lam`` (n, n)."""
     if e.shape[0] == 0:
         e = q - q_d
     out = np.empty((5, v.shape[0]))
     out[0] = v_d - Lam @ e
     out[1] = a_d - Lam @ (v - v_d)
     out[2] = v - out[0]
-    out[3] = v + out[0]
-    out[4] = v - out[0]
+    out[3] = (v + out[0]) * SL_WEIGHTS[2]
+    out[4] = (v - out[0]) * SL_WEIGHTS[3]
     return out
 
 
@@ -624,6 +631,7 @@ def slotine_reference_loops(q, v, q_d, v_d, a_d, Lam, e):
     out = np.empty((5, n))
     ee = np.empty(n)
     ed = np.empty(n)
+    c_plus, c_minus = SL_WEIGHTS[2], SL_WEIGHTS[3]
     for j in range(n):
         ee[j] = q[j] - q_d[j] if e.shape[0] == 0 else e[j]
         ed[j] = v[j] - v_d[j]
@@ -637,19 +645,18 @@ def slotine_reference_loops(q, v, q_d, v_d, a_d, Lam, e):
         out[0, i] = vr
         out[1, i] = a_d[i] - ld
         out[2, i] = v[i] - vr
-        out[3, i] = v[i] + vr
-        out[4, i] = v[i] - vr
+        out[3, i] = (v[i] + vr) * c_plus
+        out[4, i] = (v[i] - vr) * c_minus
     return out
 
 
-def slotine_step_numpy(t, t_prev, YTs_prev, theta, Y1, Y2, Y3, s, KD, gamma):
-    """Slotine–Li's step after its regressor calls: θ̂ −= (t − t_prev) Γ YTs_prev when t > t_prev (in place;
-    t_prev = inf: nothing pending), Y = Y1 + ¼ Y2 − ¼ Y3, τ = Y θ̂ − K_D s. Returns (rows of :data:`SL_ROWS`,
-    Yᵀ s (p,), ‖θ̂‖). ``gamma``: (1, p), Γ's diagonal, or (p, p)."""
+def slotine_step_numpy(t, t_prev, YTs_prev, theta, Y1, Y2, s, KD, gamma):
+    """Slotine–Li's step after its two regressor calls: θ̂ −= (t − t_prev) Γ YTs_prev when t > t_prev (in place;
+    t_prev = inf: nothing pending), Y = 3/2 Y1 − 1/2 Y2 (:data:`SL_WEIGHTS`), τ = Y θ̂ − K_D s. Returns (rows of
+    :data:`SL_ROWS`, Yᵀ s (p,), ‖θ̂‖). ``gamma``: (1, p), Γ's diagonal, or (p, p)."""
     if t > t_prev:
         theta -= (t - t_prev) * (gamma[0] * YTs_prev if gamma.shape[0] == 1 else gamma @ YTs_prev)
-    Y = Y1 + 0.25 * Y2
-    Y -= 0.25 * Y3
+    Y = SL_WEIGHTS[0] * Y1 + SL_WEIGHTS[1] * Y2
     out = np.empty((4, s.shape[0]))
     out[1] = Y @ theta
     out[2] = -(KD @ s)
@@ -658,7 +665,7 @@ def slotine_step_numpy(t, t_prev, YTs_prev, theta, Y1, Y2, Y3, s, KD, gamma):
     return out, Y.T @ s, math.sqrt(theta @ theta)
 
 
-def slotine_step_loops(t, t_prev, YTs_prev, theta, Y1, Y2, Y3, s, KD, gamma):
+def slotine_step_loops(t, t_prev, YTs_prev, theta, Y1, Y2, s, KD, gamma):
     """:func:`slotine_step_numpy` in explicit loops (Y is never formed: each entry is used where it is made)."""
     n, p = Y1.shape
     if t > t_prev:
@@ -673,11 +680,11 @@ def slotine_step_loops(t, t_prev, YTs_prev, theta, Y1, Y2, Y3, s, KD, gamma):
             theta[j] -= dt * g
     out = np.empty((4, n))
     YTs = np.zeros(p)
+    w1, w2 = SL_WEIGHTS[0], SL_WEIGHTS[1]
     for i in range(n):
         ff = 0.0
         for j in range(p):
-            y = Y1[i, j] + 0.25 * Y2[i, j]
-            y = y - 0.25 * Y3[i, j]
+            y = w1 * Y1[i, j] + w2 * Y2[i, j]
             ff += y * theta[j]
             YTs[j] += y * s[i]
         fb = 0.0
@@ -909,6 +916,7 @@ BACKEND, hybrid_step, ctc_accel, PLANT_KERNELS, BATCH_KERNELS = _compile()
 __all__ = ["BACKEND", "BLOCKS", "ROWS", "pack_constants", "block", "new_state", "forget_pending", "norm", "weights",
            "set_weights", "error_slot", "hybrid_step", "hybrid_step_numpy", "hybrid_step_loops", "ctc_accel",
            "ctc_accel_numpy", "ctc_accel_loops", "PLANT_KERNELS", "BATCH_KERNELS", "rk4_start_loops", "rk4_stage_loops",
-           "rk4_finish_loops", "clamp_loops", "SMC_ROWS", "PD_ROWS", "SL_REFERENCE_ROWS", "SL_ROWS", "smc_step_numpy",
-           "smc_step_loops", "pd_step_numpy", "pd_step_loops", "slotine_reference_numpy", "slotine_reference_loops",
+           "rk4_finish_loops", "clamp_loops", "SMC_ROWS", "PD_ROWS", "SL_REFERENCE_ROWS", "SL_ROWS", "SL_WEIGHTS",
+           "smc_step_numpy", "smc_step_loops", "pd_step_numpy", "pd_step_loops", "slotine_reference_numpy",
+           "slotine_reference_loops",
            "slotine_step_numpy", "slotine_step_loops", "BASELINE_KERNELS", "baseline_kernel", "KernelChoice"]

@@ -34,6 +34,10 @@ so :func:`slotine_li_regressor` uses
 exactly linear in π and equal to M q̈_r + C(q, q̇) q̇_r + G with Pinocchio's C (gravity:
 1 + ¼ − ¼ = 1; acceleration: q̈_r; velocity terms: the polarisation). tests/test_baselines.py
 checks both identities and the skew-symmetry of Ṁ − 2C on the two-link arm and the Panda.
+:meth:`SlotineLi.update` (by its kernels) gets the same Y from two calls,
+3/2 Y(q, (q̇ + q̇_r)/√6, q̈_r) − 1/2 Y(q, (q̇ − q̇_r)/√2, q̈_r) (gravity and acceleration 3/2 − 1/2 = 1,
+velocity terms 3/2 · 1/6 = ¼ and 1/2 · 1/2 = ¼), equal to the three-call form to rounding
+(tests/test_kernels.py); :func:`slotine_li_regressor`, which the default Γ is sized with, stays three calls.
 
 The regressor uses the *nominal* kinematics (joint placements): Slotine–Li assume the
 kinematics are known and only the inertial parameters are not. A plant with other link
@@ -163,7 +167,7 @@ class SlotineLi(_kernels.KernelChoice, ControllerBase):
         self.Gamma_inv = np.diag(1.0 / self._gamma_diag) if self._gamma_diag is not None else np.linalg.inv(G)
         self.theta0 = self.theta_nominal.copy() if theta0 is None else as_vector(theta0, p, "theta0")
         self.true_params = None if true_params is None else self._as_true_params(true_params)
-        self._empty, self._zero, self._zero_p = np.zeros(0), np.zeros(n), np.zeros(p)
+        self._empty, self._zero_p = np.zeros(0), np.zeros(p)
         self._vector_space = is_vector_space(self.model)
         self.use_kernel("auto")
         self.reset()
@@ -223,21 +227,20 @@ class SlotineLi(_kernels.KernelChoice, ControllerBase):
     def update(self, t, q, v, q_d, v_d, a_d) -> np.ndarray:
         """τ = Y θ̂ − K_D s, shape (nv,) [N·m]; θ̂ first advanced over the elapsed period.
 
-        By the kernels (:meth:`use_kernel`): one call for q̇_r, q̈_r, s and q̇ ± q̇_r, the three
-        ``computeJointTorqueRegressor`` calls of :func:`slotine_li_regressor`, and one call for the θ̂ step,
-        Y = Y1 + ¼ (Y2 − Y3) (as the textbook form rounds it), Y θ̂, K_D s, Yᵀ s and ‖θ̂‖.
+        By the kernels (:meth:`use_kernel`): one call for q̇_r, q̈_r, s and the regressor velocities, two
+        ``computeJointTorqueRegressor`` calls (the polarisation of :func:`slotine_li_regressor` with two calls
+        instead of three, exact: ``_kernels.SL_WEIGHTS``), and one call for the θ̂ step, Y θ̂, K_D s, Yᵀ s and ‖θ̂‖.
         """
         steps = self._steps
         if steps is None:
             return self._update_reference(t, q, v, q_d, v_d, a_d)
         e = self._empty if self._vector_space else pin.difference(self.model, q_d, q)
         r = steps["slotine_reference"](q, v, q_d, v_d, a_d, self.Lambda, e)
-        m, d, zero = self.model, self.data, self._zero
-        Y1 = pin.computeJointTorqueRegressor(m, d, q, zero, r[1])
-        Y2 = pin.computeJointTorqueRegressor(m, d, q, r[3], zero)
-        Y3 = pin.computeJointTorqueRegressor(m, d, q, r[4], zero)
+        m, d = self.model, self.data
+        Y1 = pin.computeJointTorqueRegressor(m, d, q, r[3], r[1])
+        Y2 = pin.computeJointTorqueRegressor(m, d, q, r[4], r[1])
         t_prev, YTs = (math.inf, self._zero_p) if self._pending is None else self._pending
-        out, YTs, norm = steps["slotine_step"](t, t_prev, YTs, self.theta, Y1, Y2, Y3, r[2], self.KD, self._gamma_k)
+        out, YTs, norm = steps["slotine_step"](t, t_prev, YTs, self.theta, Y1, Y2, r[2], self.KD, self._gamma_k)
         self._pending = (t, YTs)
         signals = {"theta_norm": norm}
         if self.true_params is not None:

@@ -6,6 +6,9 @@ Prints, for the two-link arm, UR5 and the Panda (fingers locked):
 * update time per call of CTC and the hybrid controller (its compiled kernel, and the textbook
   reference update), next to crba + nonLinearEffects (the Pinocchio work an update must do) and the
   ratio of the two;
+* per controller (ctc, smc, pd, slotine_li, hybrid), the update time by its textbook update ("reference",
+  the form before the kernels), its numpy kernels and its compiled kernels, each as µs and as a ratio to
+  crba + nonLinearEffects measured in the same run (``--table`` prints only this table);
 * the simulator's real-time factor (simulated s per wall s) with CTC, next to 4 × aba per step;
 * design_hinf solve times for n = 2, 6, 7.
 Timings are best-of-k medians; ratios measured in one run are the meaningful numbers on a shared machine.
@@ -82,6 +85,40 @@ def bench_robot(name, robot, calls):
     return t_pin, t_aba
 
 
+def bench_kernels(name, robot, calls):
+    """The per-controller table: update() µs by each kernel kind, and the ratio to crba + nle (same samples)."""
+    m, d = robot.model, robot.model.createData()
+    samples = _samples(robot, calls)
+
+    def run_pin():
+        for _, q, v, *_ in samples:
+            pin.crba(m, d, q)
+            pin.nonLinearEffects(m, d, q, v)
+
+    t_pin = best(run_pin, 1) / calls
+    print(f"{name:10s} n={m.nv}  crba+nle {t_pin * 1e6:6.2f} µs")
+    for key in ("smc", "pd", "slotine_li", "hybrid"):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            ctrl = hc.controllers.make(key, robot)
+        cells = []
+        for kind in ("reference", "numpy", "numba"):
+            if kind == "numba" and hc.controllers._kernels.BACKEND != "numba":
+                continue
+            ctrl.use_kernel(kind)
+
+            def run(ctrl=ctrl):
+                ctrl.reset()
+                for s in samples:
+                    ctrl.update(*s)
+
+            t = best(run, 1) / calls
+            cells.append((kind, t))
+        ref = cells[0][1]
+        row = " | ".join(f"{kind} {t * 1e6:6.2f} µs (×{t / t_pin:4.2f})" for kind, t in cells)
+        print(f"  {key:10s} {row} | speed-up {ref / cells[-1][1]:4.2f}×")
+
+
 def bench_sim(name, robot, ref, T):
     ctc = hc.ComputedTorque(robot)
     q0, v0, _ = ref(0.0)
@@ -116,11 +153,17 @@ def bench_design():
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--quick", action="store_true", help="fewer calls")
+    p.add_argument("--table", action="store_true", help="only the per-controller kernel table (UR5, Panda)")
     args = p.parse_args()
     calls = 500 if args.quick else 3000
     two = hc.load_model("two_link", load_geometry=False)
     ur5 = hc.load_model("ur5", load_geometry=False)
     panda = hc.load_model("panda", lock_joints=["panda_finger_joint1", "panda_finger_joint2"], load_geometry=False)
+    print("== update time per controller and kernel ==")
+    for name, rob in (("ur5", ur5), ("panda", panda)):
+        bench_kernels(name, rob, calls)
+    if args.table:
+        return
     print("== update time per call ==")
     for name, rob in (("two_link", two), ("ur5", ur5), ("panda", panda)):
         bench_robot(name, rob, calls)

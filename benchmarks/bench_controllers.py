@@ -85,8 +85,12 @@ def bench_robot(name, robot, calls):
     return t_pin, t_aba
 
 
-def bench_kernels(name, robot, calls):
-    """The per-controller table: update() µs by each kernel kind, and the ratio to crba + nle (same samples)."""
+def bench_kernels(name, robot, calls, rounds: int = 9):
+    """The per-controller table: update() µs by each kernel kind, and the ratio to crba + nle on the same samples.
+
+    Interleaved: each of ``rounds`` rounds times crba + nle and every (controller, kind) once; each cell is its
+    best round, so that a busy spell of a shared machine does not land on one column only.
+    """
     m, d = robot.model, robot.model.createData()
     samples = _samples(robot, calls)
 
@@ -95,28 +99,29 @@ def bench_kernels(name, robot, calls):
             pin.crba(m, d, q)
             pin.nonLinearEffects(m, d, q, v)
 
-    t_pin = best(run_pin, 1) / calls
+    kinds = ("reference", "numpy", "numba") if hc.controllers._kernels.BACKEND == "numba" else ("reference", "numpy")
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        ctrls = {(key, kind): hc.controllers.make(key, robot).use_kernel(kind)
+                 for key in ("smc", "pd", "slotine_li", "hybrid") for kind in kinds}
+
+    def run_ctrl(ctrl):
+        ctrl.reset()
+        for s in samples:
+            ctrl.update(*s)
+
+    cells = {key: [] for key in ctrls}
+    pins = []
+    for _ in range(rounds):
+        pins.append(best(run_pin, 1, repeat=1) / calls)
+        for key, ctrl in ctrls.items():
+            cells[key].append(best(lambda c=ctrl: run_ctrl(c), 1, repeat=1) / calls)
+    t_pin = min(pins)
     print(f"{name:10s} n={m.nv}  crba+nle {t_pin * 1e6:6.2f} µs")
     for key in ("smc", "pd", "slotine_li", "hybrid"):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            ctrl = hc.controllers.make(key, robot)
-        cells = []
-        for kind in ("reference", "numpy", "numba"):
-            if kind == "numba" and hc.controllers._kernels.BACKEND != "numba":
-                continue
-            ctrl.use_kernel(kind)
-
-            def run(ctrl=ctrl):
-                ctrl.reset()
-                for s in samples:
-                    ctrl.update(*s)
-
-            t = best(run, 1) / calls
-            cells.append((kind, t))
-        ref = cells[0][1]
-        row = " | ".join(f"{kind} {t * 1e6:6.2f} µs (×{t / t_pin:4.2f})" for kind, t in cells)
-        print(f"  {key:10s} {row} | speed-up {ref / cells[-1][1]:4.2f}×")
+        ts = {kind: min(cells[(key, kind)]) for kind in kinds}
+        row = " | ".join(f"{kind} {t * 1e6:6.2f} µs (×{t / t_pin:4.2f})" for kind, t in ts.items())
+        print(f"  {key:10s} {row} | speed-up {ts['reference'] / ts[kinds[-1]]:4.2f}×")
 
 
 def bench_sim(name, robot, ref, T):

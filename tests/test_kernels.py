@@ -224,8 +224,9 @@ assert _kernels.BACKEND == "numpy", _kernels.BACKEND
 rob = hc.load_model("two_link", load_geometry=False)
 with warnings.catch_warnings():
     warnings.simplefilter("ignore")
-    fast, ref = hc.HybridController(rob), hc.HybridController(rob).use_kernel("reference")
-assert fast.kernel == "numpy"
+    auto, ref = hc.HybridController(rob), hc.HybridController(rob).use_kernel("reference")
+assert auto.kernel == "reference"  # without numba "auto" is the faster numpy form, the textbook update
+fast = hc.HybridController(rob).use_kernel("numpy")
 try:
     fast.use_kernel("numba")
 except hc.errors.OptionalDependencyError as exc:
@@ -321,11 +322,12 @@ def test_copied_and_pickled_controllers_run_alike(two_link):
 
 
 def test_paper_configuration_runs_the_bit_identical_numpy_kernel(two_link):
-    """The paper's chaotic sign-switched loop keeps the textbook update's exact bits (10 s, every record)."""
+    """The paper's chaotic sign-switched loop keeps the textbook update's exact bits (10 s, every record): "auto"
+    runs the textbook update on it, and the numpy kernel equals it bit for bit."""
     paper = hc.controllers.make("hybrid_paper", two_link)
-    assert paper.kernel == "numpy" and _ctrl(two_link).kernel == K.BACKEND
-    assert paper.use_kernel("auto").kernel == "numpy"
-    a = _paper_run(paper, two_link, T=10.0)
+    assert paper.kernel == "reference" and _ctrl(two_link).kernel == ("numba" if K.BACKEND == "numba" else "reference")
+    assert paper.use_kernel("auto").kernel == "reference"
+    a = _paper_run(paper.use_kernel("numpy"), two_link, T=10.0)
     b = _paper_run(hc.controllers.make("hybrid_paper", two_link).use_kernel("reference"), two_link, T=10.0)
     np.testing.assert_array_equal(a.q, b.q)
     np.testing.assert_array_equal(a.tau, b.tau)

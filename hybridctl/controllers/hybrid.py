@@ -596,8 +596,13 @@ class HybridController(ControllerBase):
     def _auto_kernel(self) -> str:
         """The kernel "auto" means: numba's, except for the paper's configuration, whose sign-switched loop on
         an unnormalised network amplifies a last-bit difference (numba's tanh and sums round differently
-        from numpy's) to 1e-4 rad over 30 s; it runs the numpy kernel, bit-identical to the textbook update."""
-        return "numpy" if self.config.configuration == "paper" else _kernels.BACKEND
+        from numpy's) to 1e-4 rad over 30 s, and except without numba: both run the textbook update
+        ("reference"), which the numpy kernel equals bit for bit on the paper's case and which is the faster
+        of the two numpy forms (Panda: 38 against 67 µs per update; the numpy kernel stays as the compiled
+        kernel's reference, ``use_kernel("numpy")``)."""
+        if self.config.configuration == "paper" or _kernels.BACKEND != "numba":
+            return "reference"
+        return "numba"
 
     def __getstate__(self) -> dict:
         """For copy and pickle: the views into the kernel's state array are rebuilt, not copied."""

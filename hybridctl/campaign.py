@@ -39,8 +39,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import _worker, plants
 from . import campaign_certificate as _cc
-from . import plants
 from ._io import NO_SPACE, atomic_open, atomic_write, dumps, os_error, write_json
 from ._settings import check_horizon, seed_value, workers_value
 from .errors import CampaignError, HybridCtlError, OptionalDependencyError, OutputFileError, ParameterError
@@ -343,8 +343,9 @@ def _worker_init() -> None:
 
 
 def _stop_pool(pool, processes) -> None:
-    """Stop a pool without waiting for its running tasks: cancel the queued ones, end the workers, reap them."""
-    pool.shutdown(wait=False, cancel_futures=True)
+    """Stop a pool without waiting for its running tasks: end the workers, reap them, then cancel the queued
+    tasks. The workers end first: one still starting must not find the pool's queues already gone (a forked
+    worker would print the traceback of a missing semaphore)."""
     for proc in processes:
         if proc.is_alive():
             proc.terminate()
@@ -354,6 +355,7 @@ def _stop_pool(pool, processes) -> None:
         if proc.is_alive():
             proc.kill()
             proc.join(timeout=1.0)
+    pool.shutdown(wait=False, cancel_futures=True)
 
 
 def _local(tasks, workers: int):
@@ -361,23 +363,21 @@ def _local(tasks, workers: int):
         for b in _batches(tasks, 1):
             yield from run_batch(b)
         return
-    import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    # SIGINT is blocked while the workers start (a blocked signal stays blocked across exec, so a Ctrl-C
-    # then cannot kill a starting worker); each worker then ignores it, and the parent gets it afterwards.
-    old_mask = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
+    # A Ctrl-C is held back while the workers start (hybridctl._worker.deferred_sigint: SIGINT blocked, so a
+    # starting worker cannot be killed by it, and deferred in this process), then raised when the pool and
+    # its processes are known, to stop them; each worker ignores SIGINT. The workers are forked from a
+    # preloaded forkserver (hybridctl._worker), else spawned.
+    pool, processes, finished = None, [], False
     try:
-        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"), initializer=_worker_init)
-        # each batch carries the controllers designed here that it runs (not the start-up data of the
-        # workers: a Ctrl-C while a worker starts must not cut that)
-        futures = [pool.submit(run_batch, b, _prototypes_for(b)) for b in _batches(tasks, workers)]
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, old_mask)
-    processes = list(getattr(pool, "_processes", {}).values())
-    finished = False
-    try:
+        with _worker.deferred_sigint():
+            pool = ProcessPoolExecutor(max_workers=workers, mp_context=_worker.context(), initializer=_worker_init)
+            # each batch carries the controllers designed here that it runs (not the start-up data of the
+            # workers: a Ctrl-C while a worker starts must not cut that)
+            futures = [pool.submit(run_batch, b, _prototypes_for(b)) for b in _batches(tasks, workers)]
+            processes = list(getattr(pool, "_processes", {}).values())
         for f in as_completed(futures):
             try:
                 yield from f.result()
@@ -386,10 +386,10 @@ def _local(tasks, workers: int):
                                     "runs are kept: continue with --resume") from exc
         finished = True
     finally:
-        if finished:
+        if pool is not None and finished:
             pool.shutdown(wait=True)
-        else:
-            _stop_pool(pool, processes)
+        elif pool is not None:
+            _stop_pool(pool, processes or list(getattr(pool, "_processes", {}).values()))
 
 
 def _check_reachable(address: str, timeout: float = 5.0) -> None:
@@ -723,6 +723,8 @@ def _validate(robot, scenario, controllers, samples, duration, seed, backend, wo
     workers = workers_value(workers) or min(2, os.cpu_count() or 1)
     nv = preset.nominal().nv
     check_horizon(duration, dt, nv, runs=workers if backend == "local" else 1)
+    if backend == "local" and workers > 1:
+        _worker.start()  # the workers' forkserver imports while the controllers are designed here
     for c in controllers:
         try:
             _preflight(robot, c, float(dt))
@@ -731,6 +733,20 @@ def _validate(robot, scenario, controllers, samples, duration, seed, backend, wo
     return scen, controllers, workers
 
 
+def _stop_forkserver_on_interrupt(fn):
+    """``fn``, ending the workers' forkserver on a Ctrl-C (not left importing after the campaign stopped)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs):
+        try:
+            return fn(*args, **kwargs)
+        except KeyboardInterrupt:
+            _worker.stop()
+            raise
+
+    return wrapper
+
+
+@_stop_forkserver_on_interrupt
 def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, duration: float = 5.0,
           seed: int = 0, scenario: str = "default", backend: str = "local", workers: int | None = None,
           address: str | None = None, dt: float = 1e-3, force: bool = False, resume: bool = False,

@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
+import ast
 import json
 import os
 import shutil
 import time
+from collections import Counter
 
 import pytest
 
@@ -160,3 +162,130 @@ def test_a_lockstep_batch_records_what_run_one_records(scenario):
             a = campaign.run_one(t)
             a.pop("wall_time"), b.pop("wall_time")
             assert a == b and a["status"] == "ok", (a, b)
+
+
+# -- the local workers' start-up: a preloaded forkserver (issue 12, target (c)) ----------------------------
+def _status(pid: int) -> dict:
+    return dict(line.split(":", 1) for line in open(f"/proc/{pid}/status").read().splitlines() if ":" in line)
+
+
+def _fd_targets(pid: int) -> list:
+    out = []
+    for fd in os.listdir(f"/proc/{pid}/fd"):
+        try:
+            out.append(os.readlink(f"/proc/{pid}/fd/{fd}"))
+        except OSError:  # closed in between
+            pass
+    return out
+
+
+def _sigint_in(mask_hex: str) -> bool:
+    return bool(int(mask_hex.strip(), 16) & (1 << (2 - 1)))  # SIGINT is signal 2: bit 1 of the mask
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="reads /proc (Linux)")
+def test_forkserver_workers_ignore_sigint_and_do_not_hold_the_folder_lock(tmp_path):
+    """The workers of a local pool come from the forkserver with SIGINT ignored (not blocked once started), the
+    forkserver itself with SIGINT blocked; neither holds the folder lock: the lock is free again as soon as the
+    campaign's process releases it, workers still running."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import forkserver
+
+    from hybridctl import _worker
+    from hybridctl.campaign import _FolderLock, _worker_init
+
+    if _worker.start_method() != "forkserver":
+        pytest.skip("no forkserver here")
+    out = tmp_path / "locked"
+    lock = _FolderLock(out)
+    lock.__enter__()
+    try:
+        pool = ProcessPoolExecutor(max_workers=2, mp_context=_worker.context(), initializer=_worker_init)
+        pids = {pool.submit(os.getpid).result(timeout=120) for _ in range(4)}
+    finally:
+        lock.__exit__(None, None, None)
+    try:
+        server = forkserver._forkserver._forkserver_pid
+        assert pids and server not in pids and os.getpid() not in pids
+        lock_file = str(out / ".lock")
+        for pid in [server, *pids]:
+            assert lock_file not in _fd_targets(pid), pid
+        assert _sigint_in(_status(server)["SigBlk"]) and _sigint_in(_status(server)["SigIgn"])
+        for pid in pids:
+            st = _status(pid)
+            assert _sigint_in(st["SigIgn"]) and not _sigint_in(st["SigBlk"]), st
+        with _FolderLock(out):  # free while the workers run: they never shared the lock's descriptor
+            assert all(os.path.isdir(f"/proc/{pid}") for pid in pids)
+    finally:
+        pool.shutdown(wait=True)
+
+
+def test_forkserver_restarts_when_the_environment_changes(monkeypatch):
+    """A forkserver keeps its start's environment: after a change it is started again, and its workers see the
+    variable as spawned workers would; unchanged, the same forkserver serves again."""
+    from concurrent.futures import ProcessPoolExecutor
+    from multiprocessing import forkserver
+
+    from hybridctl import _worker
+
+    if _worker.start_method() != "forkserver":
+        pytest.skip("no forkserver here")
+    _worker.start()
+    first = forkserver._forkserver._forkserver_pid
+    _worker.start()
+    assert forkserver._forkserver._forkserver_pid == first
+    monkeypatch.setenv("HYBRIDCTL_TEST_MARK", "changed")
+    with ProcessPoolExecutor(max_workers=1, mp_context=_worker.context()) as pool:
+        seen = pool.submit(os.getenv, "HYBRIDCTL_TEST_MARK").result(timeout=120)
+    assert seen == "changed"
+    assert forkserver._forkserver._forkserver_pid not in (None, first)
+
+
+def test_start_method_choice_and_spawn_gives_the_same_records(tmp_path, monkeypatch):
+    """HYBRIDCTL_START_METHOD=spawn (the fallback where there is no forkserver) gives the records of the
+    forkserver's workers; a bad value is refused naming it."""
+    from hybridctl import _worker
+
+    kw = dict(robot="two_link", controllers=("ctc", "hybrid"), samples=3, duration=0.3, seed=3, workers=2, **QUIET)
+    sweep(tmp_path / "fork", **kw)
+    monkeypatch.setenv("HYBRIDCTL_START_METHOD", "spawn")
+    assert _worker.start_method() == "spawn"
+    sweep(tmp_path / "spawn", **kw)
+    assert _records(tmp_path / "fork") == _records(tmp_path / "spawn")
+    monkeypatch.setenv("HYBRIDCTL_START_METHOD", "fork")
+    with pytest.raises(hc.errors.ParameterError, match="HYBRIDCTL_START_METHOD.*'fork'"):
+        sweep(tmp_path / "bad", **kw)
+    assert not (tmp_path / "bad").exists()
+
+
+def test_forkserver_preload_loads_only_cached_kernels(tmp_path):
+    """The preload's warm-up loads what numba's disk cache holds for this source (after a run compiled or
+    loaded the kernels), never compiling: in a fresh process it loads exactly the signatures a run uses."""
+    import subprocess
+    import sys
+
+    from hybridctl.controllers import _kernels
+
+    if _kernels.BACKEND != "numba":
+        pytest.skip("numba kernels not in use")
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    sigs = ("from hybridctl import _worker; "
+            "print(sorted((d.py_func.__qualname__, str(s)) for d in _worker._dispatchers() for s in d.signatures))")
+    run = ("import hybridctl as hc, warnings; warnings.simplefilter('ignore'); from hybridctl import campaign, "
+           "scenarios as sc; s = sc.get('default', 'two_link'); campaign.run_batch([{'scenario': s.name, "
+           "'controller': c, 'sample': s.sample(i, 0), 'duration': 0.02, 'dt': 1e-3} for i in range(2) "
+           "for c in ('ctc', 'hybrid')]); " + sigs)
+    warm = "from hybridctl import _worker; n = _worker.load_cached_kernels(); print(n); " + sigs
+    env = {**os.environ, "HYBRIDCTL_CACHE": str(tmp_path / "urdf")}
+
+    def py(code):
+        p = subprocess.run([sys.executable, "-c", code], cwd=repo, env=env, capture_output=True, text=True,
+                           timeout=300)
+        assert p.returncode == 0, p.stderr
+        return p.stdout.splitlines()
+
+    used = py(run)[-1]
+    n, loaded = py(warm)[-2:]
+    used, loaded = Counter(ast.literal_eval(used)), Counter(ast.literal_eval(loaded))
+    assert int(n) == sum(loaded.values()) > 0
+    assert not used - loaded  # what a lockstep run needs is there before its first call

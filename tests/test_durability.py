@@ -55,10 +55,10 @@ def _env(tmp_path):
     return {**os.environ, "PYTHONUNBUFFERED": "1"}
 
 
-def _start(tmp_path, out, *extra, preexec=None):
+def _start(tmp_path, out, *extra, preexec=None, session=False):
     return subprocess.Popen([sys.executable, "-m", "hybridctl.cli", "sweep", *ARGS, "--out", str(out), *extra],
                             cwd=REPO, env=_env(tmp_path), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=preexec)
+                            preexec_fn=preexec, start_new_session=session)
 
 
 def _resume(tmp_path, out):
@@ -83,16 +83,20 @@ def _check_complete(out: Path, reference):
     assert meta["status"] == "complete" and summary["complete"] and summary["runs"] == len(reference)
 
 
-def _interrupt_once(tmp_path, out, delay: float):
+def _interrupt_once(tmp_path, out, delay: float, group: bool = False):
     """SIGINT ``delay`` s after the sweep took its folder lock (before that, Python is still importing hybridctl:
-    an interrupt there is the interpreter's own KeyboardInterrupt, before any hybridctl code runs)."""
-    p = _start(tmp_path, out, "--workers", "2")
+    an interrupt there is the interpreter's own KeyboardInterrupt, before any hybridctl code runs). ``group``:
+    to the sweep's whole process group (its workers' forkserver and workers too), as a terminal's Ctrl-C."""
+    p = _start(tmp_path, out, "--workers", "2", session=group)
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (out / ".lock").is_file() and p.poll() is None:
         time.sleep(0.02)
     time.sleep(delay)
     t0 = time.monotonic()
-    p.send_signal(signal.SIGINT)
+    if group:
+        os.killpg(p.pid, signal.SIGINT)
+    else:
+        p.send_signal(signal.SIGINT)
     try:
         _, err = p.communicate(timeout=10)
     except subprocess.TimeoutExpired:
@@ -142,6 +146,21 @@ def test_ctrl_c_at_random_instants(tmp_path, reference):
             _resume(tmp_path, out)
         _check_complete(out, reference)
     assert worst < 8.0, f"{worst:.1f} s"
+
+
+@pytest.mark.slow
+def test_ctrl_c_to_the_process_group_at_random_instants(tmp_path, reference):
+    """A terminal's Ctrl-C reaches every process of the group: the sweep, the forkserver (maybe still importing
+    its preload) and the workers (maybe being forked). None prints a traceback; exit 130 within seconds,
+    resumable, each record once."""
+    rng = random.Random(12)
+    for trial in range(4):
+        out = tmp_path / f"g{trial}"
+        took, finished = _interrupt_once(tmp_path, out, rng.uniform(0.0, 4.0), group=True)
+        assert took < 8.0, f"{took:.1f} s"
+        if not finished:
+            _resume(tmp_path, out)
+        _check_complete(out, reference)
 
 
 def test_sigkill_then_resume_exactly_once(tmp_path, reference):

@@ -1,6 +1,6 @@
 """The fast core, measured as ratios against Pinocchio's own call cost in the same run (issue 12).
 
-Run by hand (not a test):  python benchmarks/bench_fast.py [--repeats 3] [--sweep]
+Run by hand (not a test):  python benchmarks/bench_fast.py [--repeats 3] [--sweep] [--sweep-only]
 
 (a) the hybrid update against crba + nonLinearEffects (the Pinocchio work the textbook form of the
     update does), on the states of a closed-loop run, for the two-link arm and for Panda with fingers
@@ -11,7 +11,8 @@ Run by hand (not a test):  python benchmarks/bench_fast.py [--repeats 3] [--swee
 (c) with ``--sweep``: ``hybridctl sweep`` of 64 Panda plants × (ctc, hybrid) × 2 s on 2 workers, wall
     time including start-up, against the floor of (b) spread over the cores (target ≤ 4): once cold (empty
     caches: the H∞ design solved, every perturbed URDF parsed and written) and once warm (the same caches:
-    :mod:`hybridctl.design_cache`, the perturbation index of :func:`hybridctl.perturb`);
+    :mod:`hybridctl.design_cache`, the perturbation index of :func:`hybridctl.perturb`); the workers are
+    forked from the preloaded forkserver (:mod:`hybridctl._worker`), or spawned with ``--start-method spawn``;
 (d) ``simulate_batch`` of N Panda plants against N single runs, per sample-step.
 
 Each ratio is measured ``--repeats`` times in one run (the machine is shared): the table gives the
@@ -125,11 +126,14 @@ def ratio_b(name: str, T: float = 5.0) -> tuple[float, float, float]:
     return min(walls), fl, min(walls) / fl
 
 
-def ratio_c(samples: int = 64, T: float = 2.0, workers: int = 2,
-            caches: str | None = None) -> tuple[float, float, float]:
+def ratio_c(samples: int = 64, T: float = 2.0, workers: int = 2, caches: str | None = None,
+            start_method: str | None = None) -> tuple[float, float, float]:
     """(sweep wall s including start-up, floor over the cores s, ratio). ``caches``: a folder for the perturbed
-    URDFs and the H∞ designs (empty: a cold start; filled by an earlier call: warm), else the user's caches."""
+    URDFs and the H∞ designs (empty: a cold start; filled by an earlier call: warm), else the user's caches.
+    ``start_method``: the local workers' (``HYBRIDCTL_START_METHOD``), else the default."""
     env = dict(os.environ)
+    if start_method is not None:
+        env["HYBRIDCTL_START_METHOD"] = start_method
     if caches is not None:
         env.update(HYBRIDCTL_CACHE=os.path.join(caches, "urdf"), HYBRIDCTL_DESIGN_CACHE=os.path.join(caches, "designs"))
     with tempfile.TemporaryDirectory() as tmp:
@@ -183,19 +187,24 @@ def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--sweep", action="store_true", help="also (c): a 64-plant Panda sweep (about a minute)")
+    p.add_argument("--sweep-only", action="store_true", help="only (c)")
+    p.add_argument("--start-method", choices=("forkserver", "spawn"), help="(c): how the workers start")
     p.add_argument("--no-batch", action="store_true", help="skip (d)")
     args = p.parse_args()
+    if args.sweep_only:
+        args.sweep = True
     try:
         from hybridctl.controllers import _kernels
 
         print(f"kernels: {_kernels.BACKEND}")
     except ImportError:  # before the fast core
         print("kernels: none")
-    two = hc.load_model("two_link", load_geometry=False)
-    panda = hc.load_model("panda", lock_joints=PANDA_LOCK, load_geometry=False)
-    states = {"two_link": _closed_loop_states(two, 2000), "panda": _closed_loop_states(panda, 2000)}
     rows = {k: [] for k in ("a2", "ap", "bu", "bp", "c", "cw", "d")}
-    for _ in range(args.repeats):
+    if not args.sweep_only:
+        two = hc.load_model("two_link", load_geometry=False)
+        panda = hc.load_model("panda", lock_joints=PANDA_LOCK, load_geometry=False)
+        states = {"two_link": _closed_loop_states(two, 2000), "panda": _closed_loop_states(panda, 2000)}
+    for _ in range(0 if args.sweep_only else args.repeats):
         rows["a2"].append(ratio_a(two, states["two_link"]))
         rows["ap"].append(ratio_a(panda, states["panda"]))
         rows["bu"].append(ratio_b("ur5"))
@@ -204,13 +213,14 @@ def main():
             rows["d"].append(ratio_d())
     if args.sweep:  # cold (empty caches: the LMI solved, every URDF written), then warm (the same caches)
         with tempfile.TemporaryDirectory() as caches:
-            rows["c"].append(ratio_c(caches=caches))
-            rows["cw"].append(ratio_c(caches=caches))
-    print(f"{'':34s} {'measured':>10s} {'floor':>10s}")
-    print(_row("(a) two_link hybrid update", rows["a2"], "µs", "≤ 3"))
-    print(_row("(a) panda hybrid update", rows["ap"], "µs", "≤ 3"))
-    print(_row("(b) ur5 5 s hybrid closed loop", rows["bu"], "s", "≤ 3"))
-    print(_row("(b) panda 5 s hybrid closed loop", rows["bp"], "s", "≤ 3"))
+            rows["c"].append(ratio_c(caches=caches, start_method=args.start_method))
+            rows["cw"].append(ratio_c(caches=caches, start_method=args.start_method))
+    print(f"{'':34s} {'measured':>10s} {'floor':>10s}   (load average {os.getloadavg()[0]:.1f})")
+    if rows["a2"]:
+        print(_row("(a) two_link hybrid update", rows["a2"], "µs", "≤ 3"))
+        print(_row("(a) panda hybrid update", rows["ap"], "µs", "≤ 3"))
+        print(_row("(b) ur5 5 s hybrid closed loop", rows["bu"], "s", "≤ 3"))
+        print(_row("(b) panda 5 s hybrid closed loop", rows["bp"], "s", "≤ 3"))
     if rows["c"]:
         print(_row("(c) sweep panda 64×(ctc,hybrid)×2 s cold", rows["c"], "s", "≤ 4"))
         print(_row("(c) the same, warm caches", rows["cw"], "s", "≤ 4"))

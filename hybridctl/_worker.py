@@ -105,9 +105,8 @@ def start() -> None:
     from multiprocessing import forkserver
 
     now = _conditions()
-    server = forkserver._forkserver
-    if _started is not None and _started != now and getattr(server, "_forkserver_pid", None) is not None:
-        server._stop()  # its workers would not see what spawned ones see: a new one
+    if _started is not None and _started != now:
+        stop()  # its workers would not see what spawned ones see: a new one
     with deferred_sigint():
         _ensure_tracker()  # first: started by the forkserver's launch, it would unblock SIGINT here
         forkserver.set_forkserver_preload([PRELOAD])

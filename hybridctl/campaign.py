@@ -837,13 +837,15 @@ def _execute(out: Path, cfg: dict, tasks: list, backend, workers, address, progr
     jsonl = out / "samples.jsonl"
     total = cfg["samples"] * len(cfg["controllers"])
     records = bar = None
-    gen = iter(())
+    gen = (rec for rec in ())  # a generator: close() below, whenever the signal comes
     t0 = time.perf_counter()
     try:
         _status(out, cfg, "incomplete", pid=os.getpid(), host=socket.gethostname(), started=time.time(),
                 backend=backend, workers=workers)
         bar = _bar(len(tasks), progress)
         records = _Records(jsonl)
+        if backend == "local" and workers > 1 and tasks:
+            _import_plotting()  # while the workers' forkserver still imports, not after the last run
         gen = _local(tasks, workers) if backend == "local" else _ray(tasks, address, workers)
         for rec in gen:
             records.append(rec)
@@ -985,6 +987,14 @@ def table_md(summary: dict, cfg: dict) -> str:
                   f"{summary['first_error']}. Each one's message is its `error` in samples.jsonl; "
                   "`--resume` runs them again."]
     return "\n".join(lines) + "\n"
+
+
+def _import_plotting() -> None:
+    """Import what :func:`_boxplots` needs (about a second), ahead of it."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot  # noqa: F401
 
 
 def _boxplots(records, controllers, path: Path) -> None:

@@ -8,11 +8,13 @@ are forked from a *forkserver* that did that once, while the campaign's own proc
 and designs the controllers (:func:`start`, called as soon as the settings are valid).
 
 Ctrl-C: the forkserver is started with SIGINT blocked (a blocked signal stays blocked across exec, and in
-every process forked from it), and its preload (:mod:`hybridctl._preload`) sets SIGINT to ``SIG_IGN``
-before CPython's forkserver saves the handlers it restores in each child: a worker never sees a
-KeyboardInterrupt; :func:`hybridctl.campaign._worker_init` then unblocks SIGINT, still ignored. The
-forkserver is a child of the campaign's process but closes every inherited file descriptor, so neither it
-nor the workers forked from it hold the folder lock (an ``flock`` on ``<out>/.lock``).
+every process forked from it), and its preload (:mod:`hybridctl._preload`, which imports the worker side
+and calls :func:`load_cached_kernels`) sets SIGINT to ``SIG_IGN`` before CPython's forkserver saves the
+handlers it restores in each child: a worker never sees a KeyboardInterrupt;
+:func:`hybridctl.campaign._worker_init` then unblocks SIGINT, still ignored. In the campaign's process a
+Ctrl-C is deferred while the workers start (:func:`deferred_sigint`). The forkserver is a child of the
+campaign's process but closes every inherited file descriptor, so neither it nor the workers forked from
+it hold the folder lock (an ``flock`` on ``<out>/.lock``).
 
 A forkserver keeps the environment, working directory and ``sys.path`` it was started with; when they
 differ from the current ones (a library caller changed ``HYBRIDCTL_CACHE``, say) it is started again, so
@@ -179,16 +181,4 @@ def load_cached_kernels() -> int:
     return loaded
 
 
-def warm() -> int:
-    """Import the worker side of a campaign and load its compiled kernels (the forkserver's preload)."""
-    from . import batch, campaign, scenarios  # noqa: F401 - the imports are the point (not cli: the workers run it as their __main__)
-
-    try:
-        import example_robot_data  # noqa: F401 - the presets' URDFs
-        import lxml.etree  # noqa: F401 - the perturbed URDFs
-    except ImportError:
-        pass
-    return load_cached_kernels()
-
-
-__all__ = ["PRELOAD", "start_method", "start", "stop", "context", "deferred_sigint", "load_cached_kernels", "warm"]
+__all__ = ["PRELOAD", "start_method", "start", "stop", "context", "deferred_sigint", "load_cached_kernels"]

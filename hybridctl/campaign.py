@@ -409,7 +409,10 @@ def _check_reachable(address: str, timeout: float = 5.0) -> None:
         raise CampaignError(f"cannot reach the Ray cluster at {address!r} within {timeout:g} s: {exc}") from None
 
 
-def _ray(tasks, address: str | None, workers: int):
+def start_ray(address: str | None, workers: int):
+    """``(ray, started)``: Ray joined at ``address`` (checked reachable first) or started locally with ``workers``
+    CPUs, unless it already runs; ``started`` says whether this call started it (the caller shuts it down then).
+    Shared by the campaign and ``hybridctl tune``."""
     try:
         import ray
     except ImportError:
@@ -429,6 +432,11 @@ def _ray(tasks, address: str | None, workers: int):
             where = f"the Ray cluster at {address!r}" if address else "a local Ray instance"
             raise CampaignError(f"could not start or join {where}: {type(exc).__name__}: "
                                 f"{str(exc).strip().splitlines()[0] if str(exc).strip() else ''}") from None
+    return ray, started
+
+
+def _ray(tasks, address: str | None, workers: int):
+    ray, started = start_ray(address, workers)
     pending = []
     try:
         remote = ray.remote(num_cpus=1)(run_batch)

@@ -276,24 +276,9 @@ class _Pool:
             self._pool = None
 
     def _start_ray(self, address, workers):
-        from .campaign import _check_reachable
+        from .campaign import start_ray
 
-        try:
-            import ray
-        except ImportError:
-            raise OptionalDependencyError('the Ray backend needs Ray: pip install "hybridctl[cluster]"') from None
-        if not ray.is_initialized():
-            try:
-                if address:
-                    _check_reachable(address)
-                    ray.init(address=address, log_to_driver=False)
-                else:
-                    ray.init(num_cpus=workers, include_dashboard=False, log_to_driver=False)
-                    self._started_ray = True
-            except HybridCtlError:
-                raise
-            except Exception as exc:  # noqa: BLE001 - a port that is not Ray, a version mismatch, ...
-                raise CampaignError(f"could not start or join Ray: {type(exc).__name__}: {exc}") from None
+        ray, self._started_ray = start_ray(address, workers)
         return ray
 
     def submit(self, task: dict) -> None:

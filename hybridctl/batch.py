@@ -416,7 +416,8 @@ class _Lockstep:
         if self.kind == "hybrid":
             c = lane.controller
             c._ST[:] = self.STs[i]
-            c._out = self.OUT[i].copy()
+            c._rows[:] = self.OUT[i]
+            c._fresh = True
 
     def _sync(self) -> None:
         for i in range(len(self.lanes)):

@@ -85,8 +85,11 @@ def test_kernel_implementations_agree(config, two_link, panda):
                     K.error_slot(C, ST)[:] = pin.difference(robot.model, q_d, q)
                     d = robot.model.createData()
                     M, H = pin.crba(robot.model, d, q), pin.nonLinearEffects(robot.model, d, q, v)
-                    rows.append(impl(1e-3 * k, q, v, q_d, v_d, a_d, M, H, C, ST))
-                states.append((np.array(rows), ST.copy()))
+                    out = K.new_rows(C)
+                    out[...] = np.nan  # every row is written, whatever the flags
+                    assert impl(1e-3 * k, q, v, q_d, v_d, a_d, M, H, C, ST, out) is None
+                    rows.append(out)
+                states.append((np.array(rows), ST[:K.scratch_start(C)].copy()))
             (r0, s0) = states[2]
             scale = max(1.0, float(np.abs(r0).max()))
             for r, s in states[:2]:
@@ -104,8 +107,8 @@ def test_weights_outside_the_ball_are_projected_and_clipped(two_link):
         ST = K.new_state(C, W)
         args = (np.array([0.1, 0.2]), np.array([1.0, -1.0]), np.zeros(2), np.zeros(2), np.zeros(2),
                 np.eye(2), np.zeros(2))
-        impl(0.0, *args, C, ST)
-        impl(1e-3, *args, C, ST)
+        impl(0.0, *args, C, ST, K.new_rows(C))
+        impl(1e-3, *args, C, ST, K.new_rows(C))
         Wn = K.weights(C, ST)
         np.testing.assert_allclose(np.einsum("ij,ij->j", Wn, Wn), bound, rtol=1e-12)
         assert K.norm(ST) == pytest.approx(np.linalg.norm(Wn), rel=1e-12)
@@ -587,3 +590,20 @@ def test_two_call_polarisation_equals_the_regressor(robot_name, two_link, panda)
         np.testing.assert_allclose(Y2, Y, rtol=0, atol=1e-12 * np.abs(Y).max())
         np.testing.assert_allclose(Y2 @ theta, Y @ theta, rtol=0, atol=1e-12 * np.abs(Y @ theta).max())
         np.testing.assert_array_equal(s, v - v_r)
+
+
+def test_update_results_are_the_callers_to_keep(two_link):
+    """The kernel writes its rows in place: what update() and parts() returned must not change with the next
+    update (they are copies), while parts_rows() is the live view the simulator copies at once."""
+    ctrl = _ctrl(two_link).use_kernel("numpy")
+    rng = np.random.default_rng(5)
+    tau = ctrl.update(0.0, *_random_inputs(two_link, rng))
+    parts = ctrl.parts()
+    kept = tau.copy(), {k: np.copy(v) for k, v in parts.items()}
+    ctrl.update(1e-3, *_random_inputs(two_link, rng))
+    np.testing.assert_array_equal(tau, kept[0])
+    for k, v in parts.items():
+        np.testing.assert_array_equal(v, kept[1][k])
+    names, rows, _ = ctrl.parts_rows()
+    assert not np.array_equal(rows[0], kept[1]["tau0"])  # the live rows are the second update's
+    np.testing.assert_array_equal(rows[0], ctrl.parts()["tau0"])

@@ -12,9 +12,11 @@ arrays built once per controller:
   previous update whose W step is applied at the next one, and ‖W‖_F.
 
 :func:`hybrid_step` takes M0 as ``pinocchio.crba`` returns it (its upper triangle is read, so no
-symmetrised copy is made) and H0 from ``pinocchio.nonLinearEffects``, and returns, as rows of one
-(9, n) array: τ = τ0 + u_n + u_h + u_s + u_w, τ0 = M0 (q̈_d − Kv ė − Kp e) + H0, u_n, u_h = −M0 R⁻¹ s,
-u_s, u_w, s, e and ė, summed in the order of the textbook update so that the two agree to rounding.
+symmetrised copy is made) and H0 from ``pinocchio.nonLinearEffects``, and writes, as the rows of the
+caller's (9, n) array (:func:`new_rows`): τ = τ0 + u_n + u_h + u_s + u_w, τ0 = M0 (q̈_d − Kv ė − Kp e) + H0,
+u_n, u_h = −M0 R⁻¹ s, u_s, u_w, s, e and ė, summed in the order of the textbook update so that the two agree
+to rounding. A period allocates nothing: the intermediate vectors live in the scratch at the end of ``ST``.
+On the two-link arm the call from Python costs about 0.7 µs of argument passing and 0.7 µs of arithmetic.
 
 Why not one ``rnea``: τ0 + u_h = M0 (a_cmd − R⁻¹ s) + H0 = rnea(q, q̇, a_cmd − R⁻¹ s) exactly, but the
 result records τ0 and u_h apart, and two rnea calls cost what crba + nonLinearEffects cost; and
@@ -69,7 +71,9 @@ H_OFFSETS = 16  # C[H_OFFSETS + i] = offset of BLOCKS[i]
 NBLOCKS = len(BLOCKS)
 HEADER = H_OFFSETS + NBLOCKS
 #: State slots: t of the pending step, 1 if a step is pending, ‖W‖_F; then W, w2, φ_prev, s_prev and
-#: e = q ⊖ q_d (written by the caller where the configuration space is not a vector space).
+#: e = q ⊖ q_d (written by the caller where the configuration space is not a vector space); then the
+#: compiled step's scratch (the commanded acceleration, R⁻¹ s, the network's input and hidden layer), so
+#: that a period allocates nothing.
 S_T, S_PENDING, S_NORM = 0, 1, 2
 S_HEADER = 4
 SWITCH_CODES = {"sign": 0, "sat": 1, "tanh": 2}
@@ -110,10 +114,21 @@ def block(C: np.ndarray, name: str) -> np.ndarray:
 
 def new_state(C: np.ndarray, W0: np.ndarray) -> np.ndarray:
     """The state array ST holding W = ``W0`` (p, n), its column norms, no pending step."""
-    n, p = int(C[H_N]), int(C[H_P])
-    ST = np.zeros(S_HEADER + p * n + n + p + n + n)
+    n, p, m = int(C[H_N]), int(C[H_P]), int(C[H_M])
+    ST = np.zeros(S_HEADER + p * n + n + p + n + n + (n + n + m + p))
     set_weights(C, ST, W0)
     return ST
+
+
+def scratch_start(C: np.ndarray) -> int:
+    """Where ST's state ends and the compiled step's scratch begins (nothing after it is state)."""
+    n, p = int(C[H_N]), int(C[H_P])
+    return S_HEADER + p * n + n + p + n + n
+
+
+def new_rows(C: np.ndarray) -> np.ndarray:
+    """The (9, n) array :func:`hybrid_step` writes its rows (:data:`ROWS`) into."""
+    return np.zeros((len(ROWS), int(C[H_N])))
 
 
 def error_slot(C: np.ndarray, ST: np.ndarray) -> np.ndarray:
@@ -211,16 +226,17 @@ def _switch_numpy(code: int, s, inv_eps):
     return np.tanh(s * inv_eps)
 
 
-def hybrid_step_numpy(t, q, v, q_d, v_d, a_d, M, H, C, ST):
+def hybrid_step_numpy(t, q, v, q_d, v_d, a_d, M, H, C, ST, out):
     """The hybrid law's numeric part (module docstring), vectorised numpy; e = q − q_d, or the one in
     :func:`error_slot` where the space is not a vector space; ``M`` from crba (upper triangle read),
-    ``H`` from nonLinearEffects; updates ST; returns the (9, n) rows of :data:`ROWS`."""
+    ``H`` from nonLinearEffects; updates ST; writes the (9, n) rows of :data:`ROWS` into ``out``
+    (:func:`new_rows`) and returns nothing."""
     _law_step_numpy(C, ST, t)
     n, p = int(C[H_N]), int(C[H_P])
     o = _offsets(C)
     kp, kv = C[o[0]:o[0] + n], C[o[1]:o[1] + n]
     M0 = np.triu(M) + np.triu(M, 1).T
-    out = np.zeros((len(ROWS), n))
+    out[...] = 0.0
     e = q - q_d if C[H_VSPACE] else error_slot(C, ST).copy()
     edot = v - v_d
     s = C[o[4]:o[4] + n * n].reshape(n, n) @ e + C[o[5]:o[5] + n * n].reshape(n, n) @ edot
@@ -254,7 +270,6 @@ def hybrid_step_numpy(t, q, v, q_d, v_d, a_d, M, H, C, ST):
     out[6] = s
     out[7] = e
     out[8] = edot
-    return out
 
 
 # -- explicit loops (compiled by numba when it is there) -----------------------------------------------
@@ -369,42 +384,36 @@ def _sym_matvec(M, x, n, out):
         out[i] = acc
 
 
-def _offsets_loops(C):
-    off = np.empty(NBLOCKS, dtype=np.int64)
-    for i in range(NBLOCKS):
-        off[i] = int(C[H_OFFSETS + i])
-    return off
-
-
-def _command_loops(C, off, ee, edot, a_d, n):
-    """q̈_d − Kv ė − Kp e, diagonal or full gains."""
-    a_cmd = np.empty(n)
+def _command_loops(C, ee, edot, a_d, n, a_cmd):
+    """a_cmd = q̈_d − Kv ė − Kp e, diagonal or full gains (each full product summed in order, Kv ė first)."""
+    o_kp, o_kv = int(C[H_OFFSETS]), int(C[H_OFFSETS + 1])
     if C[H_DIAG] > 0.0:
         for i in range(n):
-            a_cmd[i] = a_d[i] - C[off[1] + i] * edot[i] - C[off[0] + i] * ee[i]
+            a_cmd[i] = a_d[i] - C[o_kv + i] * edot[i] - C[o_kp + i] * ee[i]
     else:
-        tmp = np.zeros(n)
-        _matvec_add(C, off[3], edot, n, tmp)
-        tmp2 = np.zeros(n)
-        _matvec_add(C, off[2], ee, n, tmp2)
+        o_Kp, o_Kv = int(C[H_OFFSETS + 2]), int(C[H_OFFSETS + 3])
         for i in range(n):
-            a_cmd[i] = a_d[i] - tmp[i] - tmp2[i]
-    return a_cmd
+            acc_v = 0.0
+            acc_p = 0.0
+            for j in range(n):
+                acc_v += C[o_Kv + i * n + j] * edot[j]
+                acc_p += C[o_Kp + i * n + j] * ee[j]
+            a_cmd[i] = a_d[i] - acc_v - acc_p
 
 
-def _hidden_loops(C, off, q, v, v_d, a_d, n, nq, p, m):
-    """φ = tanh((V x̂ + θ)/2), x_e = [q, v, v_d, a_d] (normalisation folded into V and θ)."""
-    x = np.empty(m)
+def _hidden_loops(C, q, v, v_d, a_d, n, nq, p, m, x, z):
+    """z = φ = tanh((V x̂ + θ)/2), x_e = [q, v, v_d, a_d] (normalisation folded into V and θ); x and z
+    are the caller's (scratch) arrays of sizes m and p."""
+    o_V, o_th = int(C[H_OFFSETS + 7]), int(C[H_OFFSETS + 8])
     for j in range(nq):
         x[j] = q[j]
     for j in range(n):
         x[nq + j] = v[j]
         x[nq + n + j] = v_d[j]
         x[nq + 2 * n + j] = a_d[j]
-    z = np.empty(p)
     k = 0
     while k + 4 <= p:  # four rows at a time: four independent sums (each summed in order) keep the FPU busy
-        b0 = off[7] + k * m
+        b0 = o_V + k * m
         a0 = a1 = a2 = a3 = 0.0
         for j in range(m):
             xj = x[j]
@@ -416,18 +425,19 @@ def _hidden_loops(C, off, q, v, v_d, a_d, n, nq, p, m):
         k += 4
     while k < p:
         acc = 0.0
-        base = off[7] + k * m
+        base = o_V + k * m
         for j in range(m):
             acc += C[base + j] * x[j]
         z[k] = acc
         k += 1
     for k in range(p):
-        z[k] = math.tanh(0.5 * (z[k] + C[off[8] + k]))
-    return z
+        z[k] = math.tanh(0.5 * (z[k] + C[o_th + k]))
 
 
-def _switching_loops(C, off, s, ee, edot, phi, out, n, p):
+def _switching_loops(C, s, ee, edot, phi, out, n, p):
     """u_s = −κ(x) sw(s) and u_w = −2 w̄ ‖φ‖ sw(s) into rows 4 and 5."""
+    o_k0, o_k1 = int(C[H_OFFSETS + 9]), int(C[H_OFFSETS + 10])
+    o_wb, o_ie = int(C[H_OFFSETS + 11]), int(C[H_OFFSETS + 12])
     x2 = 0.0
     for i in range(n):
         x2 += ee[i] * ee[i]
@@ -444,11 +454,11 @@ def _switching_loops(C, off, s, ee, edot, phi, out, n, p):
         if code == 0:
             sw = 1.0 if s[i] > 0 else (-1.0 if s[i] < 0 else 0.0 * s[i])
         elif code == 1:
-            sw = min(max(s[i] * C[off[12] + i], -1.0), 1.0)
+            sw = min(max(s[i] * C[o_ie + i], -1.0), 1.0)
         else:
-            sw = math.tanh(s[i] * C[off[12] + i])
-        out[4, i] = -(C[off[9] + i] + C[off[10] + i] * nx) * sw
-        out[5, i] = g * C[off[11] + i] * sw
+            sw = math.tanh(s[i] * C[o_ie + i])
+        out[4, i] = -(C[o_k0 + i] + C[o_k1 + i] * nx) * sw
+        out[5, i] = g * C[o_wb + i] * sw
 
 
 def _network_loops(t, ST, phi, s, out, n, p):
@@ -468,37 +478,43 @@ def _network_loops(t, ST, phi, s, out, n, p):
     ST[S_PENDING] = 1.0
 
 
-def hybrid_step_loops(t, q, v, q_d, v_d, a_d, M, H, C, ST):
-    """:func:`hybrid_step_numpy` in explicit loops (the numba kernel's source)."""
+def hybrid_step_loops(t, q, v, q_d, v_d, a_d, M, H, C, ST, out):
+    """:func:`hybrid_step_numpy` in explicit loops (the numba kernel's source); no allocation: the
+    intermediate vectors live in ST's scratch, the rows in ``out``."""
     _law_step_loops(C, ST, t)
     n, nq, p, m = int(C[H_N]), int(C[H_NQ]), int(C[H_P]), int(C[H_M])
-    off = _offsets_loops(C)
-    out = np.zeros((9, n))
-    ee, edot, s = out[7], out[8], out[6]
     oe = S_HEADER + p * n + n + p + n
+    osc = oe + n  # scratch: a_cmd (n), y = R⁻¹ s (n), the network's input x (m), its hidden layer z (p)
+    ee, edot, s = out[7], out[8], out[6]
     for i in range(n):
         ee[i] = q[i] - q_d[i] if C[H_VSPACE] > 0.0 else ST[oe + i]
         edot[i] = v[i] - v_d[i]
-    _matvec_add(C, off[4], ee, n, s)
-    _matvec_add(C, off[5], edot, n, s)
+        s[i] = 0.0
+        out[2, i] = out[3, i] = out[4, i] = out[5, i] = 0.0
+    _matvec_add(C, int(C[H_OFFSETS + 4]), ee, n, s)
+    _matvec_add(C, int(C[H_OFFSETS + 5]), edot, n, s)
     tau0 = out[1]
-    _sym_matvec(M, _command_loops(C, off, ee, edot, a_d, n), n, tau0)
+    a_cmd = ST[osc:osc + n]
+    _command_loops(C, ee, edot, a_d, n, a_cmd)
+    _sym_matvec(M, a_cmd, n, tau0)
     for i in range(n):
         tau0[i] += H[i]
     if C[H_HINF] > 0.0:
-        y = np.zeros(n)
-        _matvec_add(C, off[6], s, n, y)
+        y = ST[osc + n:osc + 2 * n]
+        for i in range(n):
+            y[i] = 0.0
+        _matvec_add(C, int(C[H_OFFSETS + 6]), s, n, y)
         _sym_matvec(M, y, n, out[3])
         for i in range(n):
             out[3, i] = -out[3, i]
-    phi = _hidden_loops(C, off, q, v, v_d, a_d, n, nq, p, m)
+    phi = ST[osc + 2 * n + m:osc + 2 * n + m + p]
+    _hidden_loops(C, q, v, v_d, a_d, n, nq, p, m, ST[osc + 2 * n:osc + 2 * n + m], phi)
     if C[H_NN] > 0.0:
         _network_loops(t, ST, phi, s, out, n, p)
     if C[H_VSC] > 0.0:
-        _switching_loops(C, off, s, ee, edot, phi, out, n, p)
+        _switching_loops(C, s, ee, edot, phi, out, n, p)
     for i in range(n):
         out[0, i] = tau0[i] + out[2, i] + out[3, i] + out[4, i] + out[5, i]
-    return out
 
 
 def ctc_accel_numpy(q, v, q_d, v_d, a_d, kp, kv):
@@ -843,7 +859,7 @@ def clamp_loops(tau_cmd, limits, count, excess):
 def hybrid_step_batch_loops(t, RK, q_d, v_d, a_d, Ms, Hs, Cs, STs, active, OUT):
     """:func:`hybrid_step_loops` for each active sample i (state RK[i, RK_Q], RK[i, RK_V]); rows into OUT[i]."""
     for i in active:
-        OUT[i] = hybrid_step_loops(t, RK[i, RK_Q], RK[i, RK_V], q_d, v_d, a_d, Ms[i], Hs[i], Cs[i], STs[i])
+        hybrid_step_loops(t, RK[i, RK_Q], RK[i, RK_V], q_d, v_d, a_d, Ms[i], Hs[i], Cs[i], STs[i], OUT[i])
 
 
 def ctc_accel_batch_loops(RK, q_d, v_d, a_d, KP, KV, active, A):
@@ -873,7 +889,7 @@ def clamp_batch_loops(TAU_CMD, LIM, COUNT, EXCESS, active, TAU):
 
 #: The loops' helpers, jitted before the kernels that call them.
 _HELPERS = ("_law_step_loops", "_law_columns_loops", "_clip_columns_loops", "_law_frobenius_loops", "_matvec_add",
-            "_sym_matvec", "_offsets_loops", "_command_loops", "_hidden_loops", "_switching_loops", "_network_loops",
+            "_sym_matvec", "_command_loops", "_hidden_loops", "_switching_loops", "_network_loops",
             "hybrid_step_loops", "ctc_accel_loops", "rk4_start_loops", "rk4_stage_loops", "rk4_finish_loops",
             "clamp_loops", "smc_step_loops", "pd_step_loops", "slotine_reference_loops", "slotine_step_loops")
 #: The lockstep kernels (:data:`BATCH_KERNELS` when numba is there).
@@ -901,10 +917,13 @@ def _compile():
                     'HYBRIDCTL_KERNELS=numba needs numba: pip install "hybridctl[fast]"') from None
         else:
             jit = numba.njit(cache=True, nogil=True)
-            # the loops call these helpers through the module's globals: jitted first, then the callers
+            # the private helpers are inlined into their callers (numba's IR inlining: no call, no array
+            # struct passed and reference-counted per call; on the two-link arm the hybrid step computes in
+            # 0.64 instead of 0.82 µs); the loops call them through the module's globals: jitted first
+            inline = numba.njit(cache=True, nogil=True, inline="always")
             g = globals()
             for name in _HELPERS:
-                g[name] = jit(g[name])
+                g[name] = (inline if name.startswith("_") else jit)(g[name])
             plant = tuple(g[name] for name in ("rk4_start_loops", "rk4_stage_loops", "rk4_finish_loops", "clamp_loops"))
             batch = dict(zip(_BATCH, (jit(g[name]) for name in _BATCH)))
             return "numba", g["hybrid_step_loops"], g["ctc_accel_loops"], plant, batch
@@ -913,7 +932,8 @@ def _compile():
 
 BACKEND, hybrid_step, ctc_accel, PLANT_KERNELS, BATCH_KERNELS = _compile()
 
-__all__ = ["BACKEND", "BLOCKS", "ROWS", "pack_constants", "block", "new_state", "forget_pending", "norm", "weights",
+__all__ = ["BACKEND", "BLOCKS", "ROWS", "pack_constants", "block", "new_state", "new_rows", "scratch_start",
+           "forget_pending", "norm", "weights",
            "set_weights", "error_slot", "hybrid_step", "hybrid_step_numpy", "hybrid_step_loops", "ctc_accel",
            "ctc_accel_numpy", "ctc_accel_loops", "PLANT_KERNELS", "BATCH_KERNELS", "rk4_start_loops", "rk4_stage_loops",
            "rk4_finish_loops", "clamp_loops", "SMC_ROWS", "PD_ROWS", "SL_REFERENCE_ROWS", "SL_ROWS", "SL_WEIGHTS",

@@ -61,6 +61,8 @@ PAPER = dict(Kp=100.0, Kv=50.0, Q=20.0, R=10.0, gamma=0.4, xi=1.0, mu=1.0, zeta=
 
 TERMS = ("nn", "hinf", "vsc")
 
+_crba, _nle = pin.crba, pin.nonLinearEffects  # bound once: update() is called every control period
+
 #: The parts of :meth:`HybridController.parts_rows`, in row order (rows 1–6 of the kernel's result).
 PART_ROWS = ("tau0", "u_n", "u_h", "u_s", "u_w", "s")
 
@@ -574,7 +576,8 @@ class HybridController(ControllerBase):
         elif self.kappa is kappa_paper:  # 2‖x‖
             k0, k1 = 0.0, 2.0
         else:  # a general callable κ(x): only the reference update can call it
-            self._C = self._ST = self._W_view = self._e_slot = self._step = self._out = None
+            self._C = self._ST = self._W_view = self._e_slot = self._step = self._rows = self._tau_row = None
+            self._fresh = False
             self.kernel = "reference"
             return
         eps = 1.0 if self.epsilon is None or self.switch_kind == "sign" else np.asarray(self.epsilon, dtype=float)
@@ -590,7 +593,9 @@ class HybridController(ControllerBase):
         self._e_slot = None if flags["vector_space"] else _kernels.error_slot(self._C, self._ST)
         law.W, law.in_place = self._W_view, True
         self._kmodel, self._kdata = self.ctc.model, self.ctc.data
-        self._out = None
+        self._rows = _kernels.new_rows(self._C)  # the kernel's rows, written in place at every update
+        self._tau_row = self._rows[0]
+        self._fresh = False  # True while _rows holds the last update's parts (False after a reference update)
         self._select(self._auto_kernel())
 
     def _auto_kernel(self) -> str:
@@ -607,15 +612,16 @@ class HybridController(ControllerBase):
     def __getstate__(self) -> dict:
         """For copy and pickle: the views into the kernel's state array are rebuilt, not copied."""
         state = self.__dict__.copy()
-        for key in ("_W_view", "_e_slot", "_step", "_switch"):  # _switch may be a closure: rebuilt
+        for key in ("_W_view", "_e_slot", "_step", "_switch", "_tau_row"):  # _switch may be a closure: rebuilt
             state.pop(key, None)
         return state
 
     def __setstate__(self, state: dict) -> None:
         self.__dict__.update(state)
         self._switch = make_switch(self.switch_kind, self.epsilon)
-        self._W_view = self._e_slot = None
+        self._W_view = self._e_slot = self._tau_row = None
         if self._C is not None:
+            self._tau_row = self._rows[0]
             self._W_view = _kernels.weights(self._C, self._ST)
             if not self._C[_kernels.H_VSPACE]:
                 self._e_slot = _kernels.error_slot(self._C, self._ST)
@@ -659,7 +665,7 @@ class HybridController(ControllerBase):
         self.law.reset()
         self._pending = None
         self._last = {}
-        self._out = None
+        self._fresh = False
         if self._C is not None:
             _kernels.set_weights(self._C, self._ST, self.law.W)
             _kernels.forget_pending(self._ST)
@@ -683,10 +689,10 @@ class HybridController(ControllerBase):
         if self._e_slot is not None:  # continuous joints: e = q ⊖ q_d by Pinocchio, into the state array
             self._e_slot[:] = pin.difference(self.model, q_d, q)
         m, d = self._kmodel, self._kdata
-        # crba's upper triangle is what the kernel reads: no symmetrised copy
-        out = self._out = step(t, q, v, q_d, v_d, a_d, pin.crba(m, d, q), pin.nonLinearEffects(m, d, q, v),
-                               self._C, self._ST)
-        return out[0]
+        # crba's upper triangle is what the kernel reads: no symmetrised copy; the rows are written in place
+        step(t, q, v, q_d, v_d, a_d, _crba(m, d, q), _nle(m, d, q, v), self._C, self._ST, self._rows)
+        self._fresh = True
+        return self._tau_row.copy()
 
     def _take_weights(self) -> None:
         """Move law.W (and a step the reference update left pending) into the kernel's state array."""
@@ -706,7 +712,7 @@ class HybridController(ControllerBase):
             self.law.W = self._W_view.copy()
             self.law.in_place = False
             self._pending = self._pending_of_kernel()
-        self._out = None
+        self._fresh = False
         if self._pending is not None:  # explicit Euler on (19) over the elapsed control period
             t_prev, phi_prev, s_prev = self._pending
             if t > t_prev:
@@ -747,17 +753,17 @@ class HybridController(ControllerBase):
 
     def parts_rows(self):
         """The last update's parts as ``(PART_ROWS, rows (6, n), {"W_norm": ‖W‖_F})``, the same values as
-        :meth:`parts` in one array (the simulator logs it in one copy); None after a reference update."""
-        out = self._out
-        if out is None:
+        :meth:`parts` in one array (the simulator logs it in one copy); None after a reference update. The rows
+        are a view of the controller's buffer, valid until the next update."""
+        if not self._fresh:
             return None
-        return PART_ROWS, out[1:7], {"W_norm": float(self._ST[_kernels.S_NORM])}
+        return PART_ROWS, self._rows[1:7], {"W_norm": float(self._ST[_kernels.S_NORM])}
 
     def parts(self) -> dict:
-        """τ0, u_n, u_h, u_s, u_w and s of the last update (each (n,)), and ‖W‖_F."""
-        out = self._out
-        if out is None:
+        """τ0, u_n, u_h, u_s, u_w and s of the last update (each (n,), the caller's to keep), and ‖W‖_F."""
+        if not self._fresh:
             return dict(self._last)
+        out = self._rows.copy()
         return {"tau0": out[1], "u_n": out[2], "u_h": out[3], "u_s": out[4], "u_w": out[5], "s": out[6],
                 "W_norm": float(self._ST[_kernels.S_NORM])}
 

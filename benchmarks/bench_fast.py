@@ -9,8 +9,9 @@ Run by hand (not a test):  python benchmarks/bench_fast.py [--repeats 3] [--swee
     Python-call floor of the same steps — crba + nle + 4 aba + integrate, bare calls on the run's own
     states — for UR5 and Panda (target ≤ 3);
 (c) with ``--sweep``: ``hybridctl sweep`` of 64 Panda plants × (ctc, hybrid) × 2 s on 2 workers, wall
-    time including start-up, against the floor of (b) spread over the cores (target ≤ 4): once cold (empty
-    caches: the H∞ design solved, every perturbed URDF parsed and written) and once warm (the same caches:
+    time including start-up, against the floor of (b) spread over the cores (target ≤ 4; the floor from a
+    2 s CTC run, best of 7), ``--repeats`` times cold (empty caches: the H∞ design solved, every perturbed
+    URDF parsed and written), each followed by a warm one (the same caches:
     :mod:`hybridctl.design_cache`, the perturbation index of :func:`hybridctl.perturb`); the workers are
     forked from the preloaded forkserver (:mod:`hybridctl._worker`), or spawned with ``--start-method spawn``;
 (d) ``simulate_batch`` of N Panda plants against N single runs, per sample-step.
@@ -90,8 +91,9 @@ def ratio_a(robot, samples) -> tuple[float, float, float]:
     return t_hyb * 1e6, t_pin * 1e6, t_hyb / t_pin
 
 
-def floor_of(result, model) -> float:
-    """The bare Pinocchio calls of the run's steps: crba + nle + 4 aba + integrate at each logged state [s]."""
+def floor_of(result, model, repeat: int = 3) -> float:
+    """The bare Pinocchio calls of the run's steps: crba + nle + 4 aba + integrate at each logged state [s]
+    (the best of ``repeat`` passes)."""
     d = model.createData()
     qs, vs, taus = result.q[:-1], result.v[:-1], result.tau
     h = result.meta["dt"]
@@ -106,7 +108,7 @@ def floor_of(result, model) -> float:
             pin.aba(model, d, q, v, tau)
             pin.integrate(model, q, h * v)
 
-    return best(run, 3)
+    return best(run, repeat)
 
 
 def ratio_b(name: str, T: float = 5.0) -> tuple[float, float, float]:
@@ -143,11 +145,21 @@ def ratio_c(samples: int = 64, T: float = 2.0, workers: int = 2, caches: str | N
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env,
                        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         wall = time.perf_counter() - t0
-    exp = hc.presets["panda"].experiment(T=0.5)
-    r = exp.run(exp.controller("ctc"), progress=False)
-    per_step = floor_of(r, exp.make_plant().model) / len(r.tau)
-    floor = samples * 2 * round(T / 1e-3) * per_step / workers
+    floor = samples * 2 * round(T / 1e-3) * sweep_floor_per_step(T) / workers
     return wall, floor, wall / floor
+
+
+_FLOOR: dict = {}
+
+
+def sweep_floor_per_step(T: float) -> float:
+    """The floor of one Panda sample-step [s]: the bare calls on a T-second CTC run's states, the best of 7
+    passes (measured once per run of this script: a short, noisy measurement made the ratio swing ±30 %)."""
+    if T not in _FLOOR:
+        exp = hc.presets["panda"].experiment(T=T)
+        r = exp.run(exp.controller("ctc"), progress=False)
+        _FLOOR[T] = floor_of(r, exp.make_plant().model, repeat=7) / len(r.tau)
+    return _FLOOR[T]
 
 
 def ratio_d(n: int = 16, T: float = 1.0) -> tuple[float, float, float]:
@@ -186,7 +198,8 @@ def _row(label: str, values: list[tuple], unit: str, target: str) -> str:
 def main():
     p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     p.add_argument("--repeats", type=int, default=3)
-    p.add_argument("--sweep", action="store_true", help="also (c): a 64-plant Panda sweep (about a minute)")
+    p.add_argument("--sweep", action="store_true", help="also (c): 64-plant Panda sweeps, cold and warm, --repeats "
+                   "times (about 20 s each)")
     p.add_argument("--sweep-only", action="store_true", help="only (c)")
     p.add_argument("--start-method", choices=("forkserver", "spawn"), help="(c): how the workers start")
     p.add_argument("--no-batch", action="store_true", help="skip (d)")
@@ -211,8 +224,8 @@ def main():
         rows["bp"].append(ratio_b("panda"))
         if not args.no_batch:
             rows["d"].append(ratio_d())
-    if args.sweep:  # cold (empty caches: the LMI solved, every URDF written), then warm (the same caches)
-        with tempfile.TemporaryDirectory() as caches:
+    for _ in range(args.repeats if args.sweep else 0):  # cold (empty caches: the LMI solved, every URDF
+        with tempfile.TemporaryDirectory() as caches:  # written), then warm (the same caches)
             rows["c"].append(ratio_c(caches=caches, start_method=args.start_method))
             rows["cw"].append(ratio_c(caches=caches, start_method=args.start_method))
     print(f"{'':34s} {'measured':>10s} {'floor':>10s}   (load average {os.getloadavg()[0]:.1f})")

@@ -96,10 +96,17 @@ def _ensure_tracker() -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
-def start() -> None:
-    """Start the preloaded forkserver now (its imports then overlap the caller's own work), SIGINT blocked.
+#: Imported by the forkserver after :data:`PRELOAD` when the workers will write perturbed URDFs (``perturb``'s
+#: URDF reader and writer: about 1 s, once there instead of in each worker).
+URDF_WRITER = "yourdfpy"
 
-    Idempotent: a running forkserver started under the same conditions is kept. A no-op under ``spawn``.
+
+def start(urdf_writer: bool = False) -> None:
+    """Start the preloaded forkserver now (its imports then overlap the caller's own work), SIGINT blocked;
+    ``urdf_writer``: it also imports :data:`URDF_WRITER`.
+
+    Idempotent: a running forkserver started under the same conditions is kept (whatever it preloaded: a
+    worker imports what is missing). A no-op under ``spawn``.
     """
     global _started
     if start_method() != "forkserver":
@@ -111,7 +118,7 @@ def start() -> None:
         stop()  # its workers would not see what spawned ones see: a new one
     with deferred_sigint():
         _ensure_tracker()  # first: started by the forkserver's launch, it would unblock SIGINT here
-        forkserver.set_forkserver_preload([PRELOAD])
+        forkserver.set_forkserver_preload([PRELOAD, URDF_WRITER] if urdf_writer else [PRELOAD])
         _started = now  # (before the launch: a Ctrl-C cannot come in between, it is deferred)
         forkserver.ensure_running()
 
@@ -181,4 +188,5 @@ def load_cached_kernels() -> int:
     return loaded
 
 
-__all__ = ["PRELOAD", "start_method", "start", "stop", "context", "deferred_sigint", "load_cached_kernels"]
+__all__ = ["PRELOAD", "URDF_WRITER", "start_method", "start", "stop", "context", "deferred_sigint",
+           "load_cached_kernels"]

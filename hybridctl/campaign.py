@@ -84,9 +84,8 @@ def _actual(p, kw: dict):
     return actual
 
 
-def _prepare(task: dict, scen, p):
-    """The sample's actual arm and its experiment."""
-    s = task["sample"]
+def _perturbation(s: dict, p) -> dict:
+    """The keywords of :func:`~hybridctl.perturb` that make sample ``s``'s actual arm of preset ``p``."""
     kw = {"mass_spread": s["mass_spread"], "com_spread": s["com_spread"], "seed": s["perturb_seed"]}
     if s["payload"] > 0:
         kw.update(payload=s["payload"], payload_frame=p.ee_frame)
@@ -98,8 +97,27 @@ def _prepare(task: dict, scen, p):
         kw.pop("seed")
     if s.get("sampling") in ("certified", "spread"):  # one factor per body, as the certificate models it
         kw = _cc.perturbation(p.nominal(), s)
-    actual = _actual(p, kw)
+    return kw
+
+
+def _prepare(task: dict, scen, p):
+    """The sample's actual arm and its experiment."""
+    s = task["sample"]
+    actual = _actual(p, _perturbation(s, p))
     return actual, _experiment(p, scen, actual, s, task)
+
+
+def _writes_urdfs(preset, scen, samples: int, seed, certified: bool) -> bool:
+    """Whether the workers will write perturbed URDFs (then they need yourdfpy, 1 s to import in each): a
+    certified campaign, or a sample among the first 64 whose URDF is not in the index of
+    :func:`~hybridctl.perturb.is_cached` (a campaign run before, or a cold cache)."""
+    from .perturb import is_cached
+
+    if certified:
+        return True
+    nominal = preset.nominal()
+    return not all(is_cached(nominal, load_geometry=False, **_perturbation(scen.sample(i, seed), preset))
+                   for i in range(min(samples, 64)))
 
 
 def _record(rec: dict, r, dt: float, actual) -> dict:
@@ -358,34 +376,124 @@ def _stop_pool(pool, processes) -> None:
     pool.shutdown(wait=False, cancel_futures=True)
 
 
-def _local(tasks, workers: int):
+class _Feeder:
+    """Keeps each pool process fed with the next batch from the front of ``queue`` (the campaign's process takes
+    its own from the back): a finished batch's callback submits the next one at once, so a worker never waits
+    for this process, busy with a batch of its own, to hand it work."""
+
+    def __init__(self, pool, queue, size: int):
+        import threading
+
+        self.pool, self.queue, self.lock = pool, queue, threading.Lock()
+        self.running: set = set()  # submitted, not yet taken by :meth:`take_done`
+        self.stopped = False
+        for _ in range(size):
+            self._submit()
+
+    def _submit(self) -> None:
+        with self.lock:
+            if self.stopped or not self.queue:
+                return
+            batch = self.queue.popleft()
+            try:
+                future = self.pool.submit(run_batch, batch, _prototypes_for(batch))
+            except RuntimeError:  # the pool is broken or shut down: the batch stays queued, nothing more is fed
+                self.queue.appendleft(batch)
+                self.stopped = True
+                return
+            self.running.add(future)
+        future.add_done_callback(self._done)
+
+    def _done(self, future) -> None:  # in the pool's management thread
+        if not self.stopped and not future.cancelled() and future.exception() is None:
+            self._submit()
+
+    def take_back(self):
+        """The batch at the back of the queue for this process, or None when the queue is empty."""
+        with self.lock:
+            return self.queue.pop() if self.queue else None
+
+    def take_done(self) -> list:
+        with self.lock:
+            done = [f for f in self.running if f.done()]
+            self.running.difference_update(done)
+            return done
+
+    def outstanding(self) -> int:
+        with self.lock:
+            return len(self.running)
+
+    def wait(self) -> None:
+        """Until a submitted batch is done (at once when none is outstanding)."""
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        with self.lock:
+            running = set(self.running)
+        if running:
+            wait(running, return_when=FIRST_COMPLETED)
+
+    def stop(self) -> None:
+        with self.lock:
+            self.stopped = True
+
+
+def _local(tasks, workers: int, meanwhile=None):
+    """The records of ``tasks`` as they come, from ``workers`` local processes: this one and ``workers − 1``
+    pool processes. This process runs batches from the back of the queue while the pool takes them from
+    the front (:class:`_Feeder`): it runs its first batch while the pool's forkserver still imports
+    hybridctl (the pool's start waits for it), and at the end the two meet in the middle. ``meanwhile()``
+    is called once, when this process has no batch left (it then waits for the pool's last ones)."""
+    from collections import deque
+
+    batches = deque(_batches(tasks, workers))
     if workers <= 1:
-        for b in _batches(tasks, 1):
+        for b in batches:
             yield from run_batch(b)
+        if meanwhile is not None:
+            meanwhile()
         return
-    from concurrent.futures import ProcessPoolExecutor, as_completed
+    from concurrent.futures import ProcessPoolExecutor
     from concurrent.futures.process import BrokenProcessPool
 
     # A Ctrl-C is held back while the workers start (hybridctl._worker.deferred_sigint: SIGINT blocked, so a
     # starting worker cannot be killed by it, and deferred in this process), then raised when the pool and
     # its processes are known, to stop them; each worker ignores SIGINT. The workers are forked from a
-    # preloaded forkserver (hybridctl._worker), else spawned.
-    pool, processes, finished = None, [], False
+    # preloaded forkserver (hybridctl._worker), else spawned. Each batch carries the controllers designed
+    # here that it runs (not the start-up data of the workers: a Ctrl-C while a worker starts must not cut
+    # that).
+    yield from run_batch(batches.pop())  # first, while the pool's forkserver still imports (its start would wait)
+    if not batches:
+        if meanwhile is not None:
+            meanwhile()
+        return
+    pool, feeder, processes, finished = None, None, [], False
     try:
         with _worker.deferred_sigint():
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=_worker.context(), initializer=_worker_init)
-            # each batch carries the controllers designed here that it runs (not the start-up data of the
-            # workers: a Ctrl-C while a worker starts must not cut that)
-            futures = [pool.submit(run_batch, b, _prototypes_for(b)) for b in _batches(tasks, workers)]
+            pool = ProcessPoolExecutor(max_workers=workers - 1, mp_context=_worker.context(),
+                                       initializer=_worker_init)
+            feeder = _Feeder(pool, batches, workers - 1)
             processes = list(getattr(pool, "_processes", {}).values())
-        for f in as_completed(futures):
-            try:
-                yield from f.result()
-            except BrokenProcessPool as exc:
-                raise CampaignError("a worker process died (killed by the system, out of memory?); the finished "
-                                    "runs are kept: continue with --resume") from exc
+        while True:
+            for f in feeder.take_done():
+                try:
+                    yield from f.result()
+                except BrokenProcessPool as exc:
+                    raise CampaignError("a worker process died (killed by the system, out of memory?); the "
+                                        "finished runs are kept: continue with --resume") from exc
+            mine = feeder.take_back()
+            if mine is not None:
+                yield from run_batch(mine)
+                continue
+            if meanwhile is not None:
+                meanwhile()
+                meanwhile = None
+            if not feeder.outstanding():
+                break
+            feeder.wait()
         finished = True
     finally:
+        if feeder is not None:
+            feeder.stop()
         if pool is not None and finished:
             pool.shutdown(wait=True)
         elif pool is not None:
@@ -701,7 +809,8 @@ def _preflight(robot: str, controller: str, dt: float) -> None:
     _remember(_key(exp, controller, 0, dt), ctrl)  # designed once: the workers get it (see _controller)
 
 
-def _validate(robot, scenario, controllers, samples, duration, seed, backend, workers, address, dt, plant=None):
+def _validate(robot, scenario, controllers, samples, duration, seed, backend, workers, address, dt, plant=None,
+              certified: bool = False):
     """Every setting of a campaign, checked before anything is written; returns (scenario, controllers, workers)."""
     from . import scenarios as sc
     from .controllers import NAMES
@@ -731,8 +840,9 @@ def _validate(robot, scenario, controllers, samples, duration, seed, backend, wo
     workers = workers_value(workers) or min(2, os.cpu_count() or 1)
     nv = preset.nominal().nv
     check_horizon(duration, dt, nv, runs=workers if backend == "local" else 1)
-    if backend == "local" and workers > 1:
-        _worker.start()  # the workers' forkserver imports while the controllers are designed here
+    if backend == "local" and workers > 1:  # the workers' forkserver imports while the controllers are designed
+        # here; with the URDF writer when the workers will write URDFs (each would import it, else)
+        _worker.start(urdf_writer=_writes_urdfs(preset, scen, samples, seed, certified))
     for c in controllers:
         try:
             _preflight(robot, c, float(dt))
@@ -774,7 +884,7 @@ def sweep(out, *, robot: str, controllers=("ctc", "hybrid"), samples: int = 20, 
     the command that resumes it.
     """
     scen, controllers, workers = _validate(robot, scenario, controllers, samples, duration, seed, backend,
-                                           workers, address, dt, plant)
+                                           workers, address, dt, plant, certified=certificate is not None)
     plant = plant or scen.plant
     cfg = _config(robot, scen.name, controllers, samples, duration, seed, dt)
     if plant != "pinocchio":
@@ -852,9 +962,9 @@ def _execute(out: Path, cfg: dict, tasks: list, backend, workers, address, progr
                 backend=backend, workers=workers)
         bar = _bar(len(tasks), progress)
         records = _Records(jsonl)
-        if backend == "local" and workers > 1 and tasks:
-            _import_plotting()  # while the workers' forkserver still imports, not after the last run
-        gen = _local(tasks, workers) if backend == "local" else _ray(tasks, address, workers)
+        # the box plots' imports while the workers start (not after the last run, nor before the first batch)
+        gen = _local(tasks, workers, meanwhile=_import_plotting) if backend == "local" else \
+            _ray(tasks, address, workers)
         for rec in gen:
             records.append(rec)
             if bar is not None:

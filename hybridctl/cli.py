@@ -28,6 +28,7 @@ the library functions take plain arguments and print through a ``log=`` callable
 from __future__ import annotations
 
 import argparse
+import gc
 import json
 import signal
 import sys
@@ -445,6 +446,9 @@ def main(argv=None) -> int:
     finally:
         if argv is None:  # the program (not a call from Python): its work is done, a Ctrl-C during the
             signal.signal(signal.SIGINT, signal.SIG_IGN)  # interpreter's teardown would only print a traceback
+            # and the objects alive now need no cyclic collection at exit: after a campaign (numba, cvxpy,
+            # matplotlib loaded) the interpreter's teardown takes 0.08 instead of 0.8 s
+            gc.freeze()
 
 
 def _one_line(exc: BaseException) -> str:

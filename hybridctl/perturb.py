@@ -60,6 +60,7 @@ seed drawn afresh or an ``out_dir`` take the full path.
 from __future__ import annotations
 
 import hashlib
+import inspect
 import json
 import os
 import re
@@ -569,6 +570,20 @@ def perturb(
     return _build(nominal, path, src, record, geometry, model_name)
 
 
+def is_cached(nominal, **kw) -> bool:
+    """True when ``perturb(nominal, **kw)`` would be built from the index of files written before (no URDF
+    parsed or written, no yourdfpy import: :class:`_Reuse`); False otherwise, also for inputs perturb would
+    refuse. A campaign asks it before its workers start (whether they will need the URDF writer)."""
+    inputs = {k: v.default for k, v in _PERTURB_DEFAULTS.items()}
+    unknown = set(kw) - set(inputs) - {"load_geometry"}
+    if unknown:
+        return False
+    inputs.update((k, v) for k, v in kw.items() if k in inputs)
+    name, out_dir = inputs.pop("name"), inputs.pop("out_dir")
+    reuse = _Reuse.of(nominal, inputs, out_dir, name)
+    return reuse is not None and reuse.entry is not None
+
+
 def _build(nominal, path: Path, src: Path, record: dict, load_geometry, name: str) -> RobotModel:
     """The perturbed RobotModel from its written URDF ``path`` (joints, locks, gravity, home and armature of
     ``nominal``; ``record`` as its ``perturbation``)."""
@@ -908,4 +923,7 @@ def _write_urdf(robot, path: Path, src: Path, digest: str) -> bytes:
     return data
 
 
-__all__ = ["perturb", "inertia_is_physical", "cache_dir", "INERTIA_TOL"]
+_PERTURB_DEFAULTS = {k: v for k, v in inspect.signature(perturb).parameters.items()
+                     if k not in ("nominal", "unknown", "load_geometry")}
+
+__all__ = ["perturb", "is_cached", "inertia_is_physical", "cache_dir", "INERTIA_TOL"]

@@ -289,3 +289,66 @@ def test_forkserver_preload_loads_only_cached_kernels(tmp_path):
     used, loaded = Counter(ast.literal_eval(used)), Counter(ast.literal_eval(loaded))
     assert int(n) == sum(loaded.values()) > 0
     assert not used - loaded  # what a lockstep run needs is there before its first call
+
+
+def test_forkserver_preloads_the_urdf_writer_when_asked():
+    """start(urdf_writer=True) puts yourdfpy in the forkserver's preload, so its workers start with it (a cold
+    campaign writes URDFs: each worker would import it, about 1 s); without, the workers start without it."""
+    from concurrent.futures import ProcessPoolExecutor
+
+    from hybridctl import _worker
+
+    if _worker.start_method() != "forkserver":
+        pytest.skip("no forkserver here")
+    seen = {}
+    try:
+        for writer in (True, False):
+            _worker.stop()
+            _worker.start(urdf_writer=writer)
+            with ProcessPoolExecutor(max_workers=1, mp_context=_worker.context()) as pool:
+                probe = f"{_worker.URDF_WRITER!r} in __import__('sys').modules"  # in the worker, before any job
+                seen[writer] = pool.submit(eval, probe).result(timeout=120)
+    finally:
+        _worker.stop()
+    assert seen == {True: True, False: False}
+
+
+def test_writes_urdfs_tells_a_cold_cache_from_a_warm_one(tmp_path, monkeypatch):
+    """_writes_urdfs (which decides the forkserver's preload) is True before a campaign wrote its samples' URDFs
+    and False after, for the same samples; a certified campaign always writes."""
+    from hybridctl import campaign
+    from hybridctl.presets import resolve
+
+    monkeypatch.setenv("HYBRIDCTL_CACHE", str(tmp_path / "urdf"))
+    scen, p = sc.get("default", "two_link"), resolve("two_link")
+    assert campaign._writes_urdfs(p, scen, 3, 4, certified=False)
+    sweep(tmp_path / "out", robot="two_link", controllers=("ctc",), samples=3, duration=0.05, seed=4, workers=1,
+          **QUIET)
+    assert not campaign._writes_urdfs(p, scen, 3, 4, certified=False)
+    assert campaign._writes_urdfs(p, scen, 4, 4, certified=False)  # sample 3 was never written
+    assert campaign._writes_urdfs(p, scen, 3, 4, certified=True)
+
+
+def test_the_campaigns_process_runs_batches_beside_its_pool(tmp_path, monkeypatch):
+    """With 2 workers, this process runs batches from the back of the queue while the pool process takes the
+    front: both did some (the perturbed arms this process built are those of its own batches), and every
+    task's record came back exactly once, equal to the 1-worker run's."""
+    from hybridctl import campaign
+
+    monkeypatch.setenv("HYBRIDCTL_CACHE", str(tmp_path / "urdf"))
+    scen = sc.get("default", "two_link")
+    tasks = [{"scenario": scen.name, "controller": c, "sample": scen.sample(i, 9), "duration": 0.3, "dt": 1e-3}
+             for i in range(12) for c in ("ctc", "hybrid")]
+    assert len(campaign._batches(tasks, 2)) >= 4
+    alone = {(r["sample"], r["controller"]): r for r in campaign._local(tasks, 1)}
+    campaign._ACTUALS.clear()
+    called = []
+    both = list(campaign._local(tasks, 2, meanwhile=lambda: called.append(True)))
+    mine = set(campaign._ACTUALS)  # the perturbed arms this process built: one per sample of its batches
+    assert called == [True]
+    assert 0 < len(mine) < 12, len(mine)
+    assert Counter((r["sample"], r["controller"]) for r in both) == Counter(set(alone))
+    for r in both:
+        a = dict(alone[(r["sample"], r["controller"])])
+        a.pop("wall_time"), r.pop("wall_time")
+        assert r == a

@@ -591,3 +591,17 @@ def test_a_reuse_needs_no_urdf_parser(tmp_path):
     run = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
            for _ in range(2)]
     assert run[0].stdout.split() == ["True", "True"] and run[1].stdout.split() == ["False", "False"]
+
+
+def test_is_cached_says_whether_perturb_would_reuse(two_link, tmp_path):
+    """is_cached(nominal, **kw) is True exactly when perturb(nominal, **kw) is built from the index."""
+    from hybridctl.perturb import is_cached
+
+    kw = dict(mass_spread=0.2, com_spread=0.01, seed=5)
+    assert not is_cached(two_link, **kw)
+    perturb(two_link, load_geometry=False, **kw)
+    assert is_cached(two_link, **kw) and is_cached(two_link, load_geometry=False, **kw)
+    assert not is_cached(two_link, **{**kw, "seed": 6})  # another draw
+    assert not is_cached(two_link, mass_spread=0.2)  # unseeded: never reused
+    assert not is_cached(two_link, out_dir=tmp_path / "mine", **kw)  # the caller's folder: never reused
+    assert not is_cached(two_link, bogus=1, **kw)  # perturb would refuse it

@@ -40,21 +40,47 @@ def _conditions() -> tuple:
     return dict(os.environ), os.getcwd(), tuple(sys.path)
 
 
+#: The values of ``HYBRIDCTL_START_METHOD``.
+START_METHODS = ("auto", "fork", "forkserver", "spawn")
+
+
+def _fork_is_safe() -> bool:
+    """fork(2) of this process is safe: Linux, and one thread (a command line's; a notebook's kernel has
+    several, whose locks a forked child could inherit held)."""
+    import multiprocessing as mp
+
+    return sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods() and \
+        threading.active_count() == 1
+
+
 def start_method() -> str:
-    """``"forkserver"`` where available (POSIX), else ``"spawn"``; ``HYBRIDCTL_START_METHOD`` chooses.
+    """How the local workers start: ``HYBRIDCTL_START_METHOD`` (default ``auto``): ``"fork"`` where this
+    process may be forked (:func:`_fork_is_safe`; the workers then start at once, with what this process
+    imported), else ``"forkserver"`` where available (POSIX), else ``"spawn"``. An explicit ``fork`` that is
+    not safe here gives the forkserver (a warning says why).
 
     Raises
     ------
     ParameterError
-        ``HYBRIDCTL_START_METHOD`` is neither ``forkserver`` nor ``spawn``.
+        ``HYBRIDCTL_START_METHOD`` is not one of :data:`START_METHODS`.
     """
     import multiprocessing as mp
 
-    choice = os.environ.get("HYBRIDCTL_START_METHOD", "forkserver").strip().lower()
-    if choice not in ("forkserver", "spawn"):
+    choice = os.environ.get("HYBRIDCTL_START_METHOD", "auto").strip().lower()
+    if choice not in START_METHODS:
         from .errors import ParameterError
 
-        raise ParameterError(f"HYBRIDCTL_START_METHOD must be 'forkserver' or 'spawn', got {choice!r}")
+        raise ParameterError(f"HYBRIDCTL_START_METHOD must be one of {list(START_METHODS)}, got {choice!r}")
+    if choice in ("auto", "fork"):
+        if _fork_is_safe():
+            return "fork"
+        if choice == "fork":
+            import warnings
+
+            warnings.warn(f"HYBRIDCTL_START_METHOD=fork: this process has {threading.active_count()} threads "
+                          f"(or is not on Linux); the workers come from the forkserver", RuntimeWarning,
+                          stacklevel=2)
+        choice = "forkserver"
     return choice if choice in mp.get_all_start_methods() else "spawn"
 
 
@@ -144,14 +170,88 @@ def stop() -> None:
 
 
 def context():
-    """The multiprocessing context of the local workers (:func:`start_method`; the forkserver started)."""
+    """The multiprocessing context of a pool made now (:func:`start_method`; the forkserver started): never
+    ``fork``, which :func:`prefork` only uses, before the campaign holds its folder lock (a forked worker
+    would hold it too) — a pool made later comes from the forkserver instead."""
     import multiprocessing as mp
 
     method = start_method()
+    if method == "fork":
+        method = "forkserver" if "forkserver" in mp.get_all_start_methods() else "spawn"
     _ensure_tracker()  # else started (unblocking SIGINT) in the middle of the pool's start
     if method == "forkserver":
         start()
     return mp.get_context(method)
+
+
+#: The pool :func:`prefork` made, until :func:`take_pool` takes it: (pool, its processes, workers).
+_early: tuple | None = None
+
+
+def warm(urdf_writer: bool) -> int:
+    """A forked worker's first job: load the compiled kernels from numba's cache and, when the campaign will
+    write URDFs, import :data:`URDF_WRITER`, while the campaign's process designs the controllers."""
+    n = load_cached_kernels()
+    if urdf_writer:
+        try:
+            __import__(URDF_WRITER)
+        except ImportError:
+            pass
+    return n
+
+
+def prefork(workers: int, initializer, urdf_writer: bool = False) -> None:
+    """Get the ``workers`` local worker processes going now, while the caller designs the controllers: forked at
+    once where :func:`start_method` is ``fork`` (each then loads the kernels, :func:`warm`; 0.05 s instead
+    of the forkserver's 1–2 s of imports), else the forkserver started (:func:`start`). The caller must be
+    holding no lock a worker must not inherit; it gets the pool with :func:`take_pool`, or ends it with
+    :func:`discard`. SIGINT is blocked while the processes fork (each ignores it: ``initializer``)."""
+    global _early
+    discard()
+    method = start_method()
+    if method != "fork":
+        if method == "forkserver":
+            start(urdf_writer=urdf_writer)
+        return
+    import multiprocessing as mp
+    from concurrent.futures import ProcessPoolExecutor
+
+    with deferred_sigint():
+        pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"), initializer=initializer)
+        for _ in range(workers):  # a fork context starts every process at the first submit
+            pool.submit(warm, urdf_writer)
+        _early = (pool, list(getattr(pool, "_processes", {}).values()), workers)
+
+
+def take_pool(workers: int):
+    """``(pool, processes)`` of :func:`prefork` when it made one of ``workers`` processes (it is the caller's
+    now), else None."""
+    global _early
+    if _early is None or _early[2] != workers:
+        discard()
+        return None
+    pool, processes, _ = _early
+    _early = None
+    return pool, processes
+
+
+def discard() -> None:
+    """End the pool :func:`prefork` made and nobody took (the campaign stopped before it ran): its processes
+    end at once."""
+    global _early
+    if _early is None:
+        return
+    pool, processes, _ = _early
+    _early = None
+    for proc in processes:
+        if proc.is_alive():
+            proc.terminate()
+    for proc in processes:
+        proc.join(timeout=3.0)
+        if proc.is_alive():
+            proc.kill()
+            proc.join(timeout=1.0)
+    pool.shutdown(wait=True, cancel_futures=True)  # its thread ends too: this process may fork again
 
 
 def _dispatchers() -> list:
@@ -188,5 +288,5 @@ def load_cached_kernels() -> int:
     return loaded
 
 
-__all__ = ["PRELOAD", "URDF_WRITER", "start_method", "start", "stop", "context", "deferred_sigint",
-           "load_cached_kernels"]
+__all__ = ["PRELOAD", "URDF_WRITER", "START_METHODS", "start_method", "start", "stop", "context", "deferred_sigint",
+           "load_cached_kernels", "warm", "prefork", "take_pool", "discard"]

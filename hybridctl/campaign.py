@@ -376,124 +376,44 @@ def _stop_pool(pool, processes) -> None:
     pool.shutdown(wait=False, cancel_futures=True)
 
 
-class _Feeder:
-    """Keeps each pool process fed with the next batch from the front of ``queue`` (the campaign's process takes
-    its own from the back): a finished batch's callback submits the next one at once, so a worker never waits
-    for this process, busy with a batch of its own, to hand it work."""
-
-    def __init__(self, pool, queue, size: int):
-        import threading
-
-        self.pool, self.queue, self.lock = pool, queue, threading.Lock()
-        self.running: set = set()  # submitted, not yet taken by :meth:`take_done`
-        self.stopped = False
-        for _ in range(size):
-            self._submit()
-
-    def _submit(self) -> None:
-        with self.lock:
-            if self.stopped or not self.queue:
-                return
-            batch = self.queue.popleft()
-            try:
-                future = self.pool.submit(run_batch, batch, _prototypes_for(batch))
-            except RuntimeError:  # the pool is broken or shut down: the batch stays queued, nothing more is fed
-                self.queue.appendleft(batch)
-                self.stopped = True
-                return
-            self.running.add(future)
-        future.add_done_callback(self._done)
-
-    def _done(self, future) -> None:  # in the pool's management thread
-        if not self.stopped and not future.cancelled() and future.exception() is None:
-            self._submit()
-
-    def take_back(self):
-        """The batch at the back of the queue for this process, or None when the queue is empty."""
-        with self.lock:
-            return self.queue.pop() if self.queue else None
-
-    def take_done(self) -> list:
-        with self.lock:
-            done = [f for f in self.running if f.done()]
-            self.running.difference_update(done)
-            return done
-
-    def outstanding(self) -> int:
-        with self.lock:
-            return len(self.running)
-
-    def wait(self) -> None:
-        """Until a submitted batch is done (at once when none is outstanding)."""
-        from concurrent.futures import FIRST_COMPLETED, wait
-
-        with self.lock:
-            running = set(self.running)
-        if running:
-            wait(running, return_when=FIRST_COMPLETED)
-
-    def stop(self) -> None:
-        with self.lock:
-            self.stopped = True
-
-
 def _local(tasks, workers: int, meanwhile=None):
-    """The records of ``tasks`` as they come, from ``workers`` local processes: this one and ``workers − 1``
-    pool processes. This process runs batches from the back of the queue while the pool takes them from
-    the front (:class:`_Feeder`): it runs its first batch while the pool's forkserver still imports
-    hybridctl (the pool's start waits for it), and at the end the two meet in the middle. ``meanwhile()``
-    is called once, when this process has no batch left (it then waits for the pool's last ones)."""
-    from collections import deque
-
-    batches = deque(_batches(tasks, workers))
+    """The records of ``tasks`` as they come, from ``workers`` local processes (or this one); ``meanwhile()``
+    is called once the batches are submitted (this process waits for the workers after it)."""
     if workers <= 1:
-        for b in batches:
+        for b in _batches(tasks, 1):
             yield from run_batch(b)
-        if meanwhile is not None:
-            meanwhile()
         return
-    from concurrent.futures import ProcessPoolExecutor
+    from concurrent.futures import ProcessPoolExecutor, as_completed
     from concurrent.futures.process import BrokenProcessPool
 
-    # A Ctrl-C is held back while the workers start (hybridctl._worker.deferred_sigint: SIGINT blocked, so a
-    # starting worker cannot be killed by it, and deferred in this process), then raised when the pool and
-    # its processes are known, to stop them; each worker ignores SIGINT. The workers are forked from a
-    # preloaded forkserver (hybridctl._worker), else spawned. Each batch carries the controllers designed
-    # here that it runs (not the start-up data of the workers: a Ctrl-C while a worker starts must not cut
-    # that).
-    yield from run_batch(batches.pop())  # first, while the pool's forkserver still imports (its start would wait)
-    if not batches:
-        if meanwhile is not None:
-            meanwhile()
-        return
-    pool, feeder, processes, finished = None, None, [], False
+    # The workers were forked when the settings were checked (hybridctl._worker.prefork), else they come from
+    # the preloaded forkserver (hybridctl._worker), else are spawned. A Ctrl-C is held back while they start
+    # (hybridctl._worker.deferred_sigint: SIGINT blocked, so a starting worker cannot be killed by it, and
+    # deferred in this process), then raised when the pool and its processes are known, to stop them; each
+    # worker ignores SIGINT.
+    pool, processes, finished = None, [], False
     try:
         with _worker.deferred_sigint():
-            pool = ProcessPoolExecutor(max_workers=workers - 1, mp_context=_worker.context(),
-                                       initializer=_worker_init)
-            feeder = _Feeder(pool, batches, workers - 1)
-            processes = list(getattr(pool, "_processes", {}).values())
-        while True:
-            for f in feeder.take_done():
-                try:
-                    yield from f.result()
-                except BrokenProcessPool as exc:
-                    raise CampaignError("a worker process died (killed by the system, out of memory?); the "
-                                        "finished runs are kept: continue with --resume") from exc
-            mine = feeder.take_back()
-            if mine is not None:
-                yield from run_batch(mine)
-                continue
-            if meanwhile is not None:
-                meanwhile()
-                meanwhile = None
-            if not feeder.outstanding():
-                break
-            feeder.wait()
+            early = _worker.take_pool(workers)
+            if early is not None:
+                pool, processes = early
+            else:
+                pool = ProcessPoolExecutor(max_workers=workers, mp_context=_worker.context(),
+                                           initializer=_worker_init)
+            # each batch carries the controllers designed here that it runs (not the start-up data of the
+            # workers: a Ctrl-C while a worker starts must not cut that)
+            futures = [pool.submit(run_batch, b, _prototypes_for(b)) for b in _batches(tasks, workers)]
+            processes = processes or list(getattr(pool, "_processes", {}).values())
+        if meanwhile is not None:
+            meanwhile()
+        for f in as_completed(futures):
+            try:
+                yield from f.result()
+            except BrokenProcessPool as exc:
+                raise CampaignError("a worker process died (killed by the system, out of memory?); the finished "
+                                    "runs are kept: continue with --resume") from exc
         finished = True
     finally:
-        if feeder is not None:
-            feeder.stop()
         if pool is not None and finished:
             pool.shutdown(wait=True)
         elif pool is not None:
@@ -840,9 +760,10 @@ def _validate(robot, scenario, controllers, samples, duration, seed, backend, wo
     workers = workers_value(workers) or min(2, os.cpu_count() or 1)
     nv = preset.nominal().nv
     check_horizon(duration, dt, nv, runs=workers if backend == "local" else 1)
-    if backend == "local" and workers > 1:  # the workers' forkserver imports while the controllers are designed
-        # here; with the URDF writer when the workers will write URDFs (each would import it, else)
-        _worker.start(urdf_writer=_writes_urdfs(preset, scen, samples, seed, certified))
+    if backend == "local" and workers > 1:  # the workers start while the controllers are designed here (forked
+        # now, before the folder lock, or their forkserver imports); with the URDF writer when they will write
+        # URDFs (each would import it at its first sample, else)
+        _worker.prefork(workers, _worker_init, urdf_writer=_writes_urdfs(preset, scen, samples, seed, certified))
     for c in controllers:
         try:
             _preflight(robot, c, float(dt))
@@ -852,14 +773,18 @@ def _validate(robot, scenario, controllers, samples, duration, seed, backend, wo
 
 
 def _stop_forkserver_on_interrupt(fn):
-    """``fn``, ending the workers' forkserver on a Ctrl-C (not left importing after the campaign stopped)."""
+    """``fn``, ending the workers' forkserver on a Ctrl-C (not left importing after the campaign stopped), and
+    the workers forked for it whenever it did not take them."""
     @functools.wraps(fn)
     def wrapper(*args, **kwargs):
         try:
             return fn(*args, **kwargs)
         except KeyboardInterrupt:
+            _worker.discard()
             _worker.stop()
             raise
+        finally:
+            _worker.discard()  # workers forked for a campaign that stopped before it ran (a refused folder, ...)
 
     return wrapper
 

@@ -184,7 +184,7 @@ def _sigint_in(mask_hex: str) -> bool:
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="reads /proc (Linux)")
-def test_forkserver_workers_ignore_sigint_and_do_not_hold_the_folder_lock(tmp_path):
+def test_forkserver_workers_ignore_sigint_and_do_not_hold_the_folder_lock(tmp_path, monkeypatch):
     """The workers of a local pool come from the forkserver with SIGINT ignored (not blocked once started), the
     forkserver itself with SIGINT blocked; neither holds the folder lock: the lock is free again as soon as the
     campaign's process releases it, workers still running."""
@@ -194,6 +194,7 @@ def test_forkserver_workers_ignore_sigint_and_do_not_hold_the_folder_lock(tmp_pa
     from hybridctl import _worker
     from hybridctl.campaign import _FolderLock, _worker_init
 
+    monkeypatch.setenv("HYBRIDCTL_START_METHOD", "forkserver")
     if _worker.start_method() != "forkserver":
         pytest.skip("no forkserver here")
     out = tmp_path / "locked"
@@ -228,6 +229,7 @@ def test_forkserver_restarts_when_the_environment_changes(monkeypatch):
 
     from hybridctl import _worker
 
+    monkeypatch.setenv("HYBRIDCTL_START_METHOD", "forkserver")
     if _worker.start_method() != "forkserver":
         pytest.skip("no forkserver here")
     _worker.start()
@@ -241,21 +243,63 @@ def test_forkserver_restarts_when_the_environment_changes(monkeypatch):
     assert forkserver._forkserver._forkserver_pid not in (None, first)
 
 
-def test_start_method_choice_and_spawn_gives_the_same_records(tmp_path, monkeypatch):
-    """HYBRIDCTL_START_METHOD=spawn (the fallback where there is no forkserver) gives the records of the
-    forkserver's workers; a bad value is refused naming it."""
+def test_start_methods_give_the_same_records(tmp_path, monkeypatch):
+    """HYBRIDCTL_START_METHOD=fork (workers forked while the controllers are designed), forkserver and spawn
+    (the fallbacks) give the same records; a bad value is refused naming it, before anything is written."""
     from hybridctl import _worker
 
     kw = dict(robot="two_link", controllers=("ctc", "hybrid"), samples=3, duration=0.3, seed=3, workers=2, **QUIET)
-    sweep(tmp_path / "fork", **kw)
-    monkeypatch.setenv("HYBRIDCTL_START_METHOD", "spawn")
-    assert _worker.start_method() == "spawn"
-    sweep(tmp_path / "spawn", **kw)
-    assert _records(tmp_path / "fork") == _records(tmp_path / "spawn")
-    monkeypatch.setenv("HYBRIDCTL_START_METHOD", "fork")
-    with pytest.raises(hc.errors.ParameterError, match="HYBRIDCTL_START_METHOD.*'fork'"):
+    methods = ["forkserver", "spawn"] + (["fork"] if _worker._fork_is_safe() else [])
+    for method in methods:
+        monkeypatch.setenv("HYBRIDCTL_START_METHOD", method)
+        assert _worker.start_method() == method
+        sweep(tmp_path / method, **kw)
+        assert _worker._early is None  # the forked pool was taken and ended with the campaign
+    for method in methods[1:]:
+        assert _records(tmp_path / method) == _records(tmp_path / methods[0])
+    monkeypatch.setenv("HYBRIDCTL_START_METHOD", "vfork")
+    with pytest.raises(hc.errors.ParameterError, match="HYBRIDCTL_START_METHOD.*'vfork'"):
         sweep(tmp_path / "bad", **kw)
     assert not (tmp_path / "bad").exists()
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="reads /proc (Linux)")
+def test_forked_workers_start_at_once_ignore_sigint_and_miss_the_folder_lock(tmp_path, monkeypatch):
+    """prefork forks the workers at once (children of this process, kernels loading), SIGINT ignored and not
+    blocked once started; a folder lock taken after is not theirs; take_pool hands them over once; discard
+    ends a pool nobody took; a refused campaign leaves no forked worker behind."""
+    from hybridctl import _worker
+    from hybridctl.campaign import _FolderLock, _worker_init
+
+    monkeypatch.setenv("HYBRIDCTL_START_METHOD", "fork")
+    if not _worker._fork_is_safe():
+        pytest.skip("this process cannot be forked safely (threads)")
+    _worker.prefork(2, _worker_init)
+    pool, processes = _worker._early[:2]
+    assert len(processes) == 2 and all(p.is_alive() for p in processes)
+    pids = [p.pid for p in processes]
+    assert all(int(_status(pid)["PPid"]) == os.getpid() for pid in pids)
+    out = tmp_path / "locked"
+    with _FolderLock(out):
+        pool.submit(os.getpid).result(timeout=60)  # started: the initializer has run
+        for pid in pids:
+            st = _status(pid)
+            assert _sigint_in(st["SigIgn"]) and not _sigint_in(st["SigBlk"]), st
+            assert str(out / ".lock") not in _fd_targets(pid)
+    assert _worker.take_pool(3) is None and _worker._early is None  # another size: ended, not handed over
+    for p in processes:
+        p.join(timeout=10)
+        assert not p.is_alive()
+    _worker.prefork(2, _worker_init)
+    taken = _worker.take_pool(2)
+    assert taken is not None and _worker.take_pool(2) is None
+    taken[0].shutdown(wait=True)
+    (tmp_path / "busy").mkdir()
+    (tmp_path / "busy" / "notes.txt").write_text("mine")  # a folder that is not a campaign's: refused
+    with pytest.raises(CampaignError):
+        sweep(tmp_path / "busy", robot="two_link", controllers=("ctc",), samples=2, duration=0.05, workers=2,
+              **QUIET)
+    assert _worker._early is None
 
 
 def test_forkserver_preload_loads_only_cached_kernels(tmp_path):
@@ -291,13 +335,14 @@ def test_forkserver_preload_loads_only_cached_kernels(tmp_path):
     assert not used - loaded  # what a lockstep run needs is there before its first call
 
 
-def test_forkserver_preloads_the_urdf_writer_when_asked():
+def test_forkserver_preloads_the_urdf_writer_when_asked(monkeypatch):
     """start(urdf_writer=True) puts yourdfpy in the forkserver's preload, so its workers start with it (a cold
     campaign writes URDFs: each worker would import it, about 1 s); without, the workers start without it."""
     from concurrent.futures import ProcessPoolExecutor
 
     from hybridctl import _worker
 
+    monkeypatch.setenv("HYBRIDCTL_START_METHOD", "forkserver")
     if _worker.start_method() != "forkserver":
         pytest.skip("no forkserver here")
     seen = {}
@@ -327,28 +372,3 @@ def test_writes_urdfs_tells_a_cold_cache_from_a_warm_one(tmp_path, monkeypatch):
     assert not campaign._writes_urdfs(p, scen, 3, 4, certified=False)
     assert campaign._writes_urdfs(p, scen, 4, 4, certified=False)  # sample 3 was never written
     assert campaign._writes_urdfs(p, scen, 3, 4, certified=True)
-
-
-def test_the_campaigns_process_runs_batches_beside_its_pool(tmp_path, monkeypatch):
-    """With 2 workers, this process runs batches from the back of the queue while the pool process takes the
-    front: both did some (the perturbed arms this process built are those of its own batches), and every
-    task's record came back exactly once, equal to the 1-worker run's."""
-    from hybridctl import campaign
-
-    monkeypatch.setenv("HYBRIDCTL_CACHE", str(tmp_path / "urdf"))
-    scen = sc.get("default", "two_link")
-    tasks = [{"scenario": scen.name, "controller": c, "sample": scen.sample(i, 9), "duration": 0.3, "dt": 1e-3}
-             for i in range(12) for c in ("ctc", "hybrid")]
-    assert len(campaign._batches(tasks, 2)) >= 4
-    alone = {(r["sample"], r["controller"]): r for r in campaign._local(tasks, 1)}
-    campaign._ACTUALS.clear()
-    called = []
-    both = list(campaign._local(tasks, 2, meanwhile=lambda: called.append(True)))
-    mine = set(campaign._ACTUALS)  # the perturbed arms this process built: one per sample of its batches
-    assert called == [True]
-    assert 0 < len(mine) < 12, len(mine)
-    assert Counter((r["sample"], r["controller"]) for r in both) == Counter(set(alone))
-    for r in both:
-        a = dict(alone[(r["sample"], r["controller"])])
-        a.pop("wall_time"), r.pop("wall_time")
-        assert r == a

@@ -13,7 +13,8 @@ Run by hand (not a test):  python benchmarks/bench_fast.py [--repeats 3] [--swee
     2 s CTC run, best of 7), ``--repeats`` times cold (empty caches: the H∞ design solved, every perturbed
     URDF parsed and written), each followed by a warm one (the same caches:
     :mod:`hybridctl.design_cache`, the perturbation index of :func:`hybridctl.perturb`); the workers are
-    forked from the preloaded forkserver (:mod:`hybridctl._worker`), or spawned with ``--start-method spawn``;
+    forked from the campaign's process while it designs (:mod:`hybridctl._worker`), or come from the
+    preloaded forkserver (``--start-method forkserver``), or are spawned (``--start-method spawn``);
 (d) ``simulate_batch`` of N Panda plants against N single runs, per sample-step.
 
 Each ratio is measured ``--repeats`` times in one run (the machine is shared): the table gives the
@@ -201,7 +202,8 @@ def main():
     p.add_argument("--sweep", action="store_true", help="also (c): 64-plant Panda sweeps, cold and warm, --repeats "
                    "times (about 20 s each)")
     p.add_argument("--sweep-only", action="store_true", help="only (c)")
-    p.add_argument("--start-method", choices=("forkserver", "spawn"), help="(c): how the workers start")
+    p.add_argument("--start-method", choices=("auto", "fork", "forkserver", "spawn"),
+                   help="(c): how the workers start (HYBRIDCTL_START_METHOD; default auto: fork where safe)")
     p.add_argument("--no-batch", action="store_true", help="skip (d)")
     args = p.parse_args()
     if args.sweep_only:

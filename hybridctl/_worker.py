@@ -1,11 +1,20 @@
-"""The local campaign workers' start-up: a forkserver preloaded with the worker side (issue 12, target (c)).
+"""The local campaign workers' start-up: forked at once, or from a preloaded forkserver (issue 12, target (c)).
 
 A ``hybridctl sweep`` on the local backend (:mod:`hybridctl.campaign`) runs its batches of the Monte Carlo
 runs of the paper's controllers (the CTC of (3)-(5), the hybrid law of (10)-(13) with the H∞ term of LMI
 (17)) in a process pool. Started by ``spawn``, each worker imports hybridctl (about 1 s) and loads the
-compiled kernels from numba's on-disk cache (about 0.5 s) before its first run. Here the pool's processes
-are forked from a *forkserver* that did that once, while the campaign's own process checks the settings
-and designs the controllers (:func:`start`, called as soon as the settings are valid).
+compiled kernels from numba's on-disk cache (about 0.5 s) before its first run.
+
+Where this process may be forked safely (Linux, and a single thread: a command line's, not a notebook's
+kernel) the workers are forked from it as soon as the settings are valid (:func:`prefork`), before the
+campaign takes its folder lock and before it designs the controllers: they have everything imported at
+once, load the kernels (:func:`warm`) while the H∞ design runs here, and the start-up costs 0.05 s instead
+of the forkserver's 1–2 s of imports on one of the two cores. SIGINT is blocked while they fork and ignored
+in each (:func:`hybridctl.campaign._worker_init`). A pool made later, when the folder lock is held, never
+forks (a forked worker would hold the lock too): it comes from the forkserver.
+
+Elsewhere the pool's processes are forked from a *forkserver* that imported the worker side once, while the
+campaign's own process checks the settings and designs the controllers (:func:`start`).
 
 Ctrl-C: the forkserver is started with SIGINT blocked (a blocked signal stays blocked across exec, and in
 every process forked from it), and its preload (:mod:`hybridctl._preload`, which imports the worker side
@@ -19,7 +28,8 @@ it hold the folder lock (an ``flock`` on ``<out>/.lock``).
 A forkserver keeps the environment, working directory and ``sys.path`` it was started with; when they
 differ from the current ones (a library caller changed ``HYBRIDCTL_CACHE``, say) it is started again, so
 that the workers see what ``spawn`` workers would. Where there is no forkserver (not POSIX), or with
-``HYBRIDCTL_START_METHOD=spawn``, the workers are spawned.
+``HYBRIDCTL_START_METHOD=spawn``, the workers are spawned; ``HYBRIDCTL_START_METHOD=forkserver`` skips the
+fork, ``auto`` (the default) or ``fork`` choose it where it is safe. Every way gives the same records.
 """
 
 from __future__ import annotations
@@ -45,12 +55,14 @@ START_METHODS = ("auto", "fork", "forkserver", "spawn")
 
 
 def _fork_is_safe() -> bool:
-    """fork(2) of this process is safe: Linux, and one thread (a command line's; a notebook's kernel has
-    several, whose locks a forked child could inherit held)."""
+    """fork(2) of this process is safe: Linux, Python < 3.12, and one Python thread (a command line's; a
+    notebook's kernel has several, whose locks a forked child could inherit held). The BLAS thread pools
+    numpy and scipy start are native and handle fork (pthread_atfork); Python 3.12 warns about any native
+    thread at fork, and 3.14 moved its own default away from fork: there the forkserver serves."""
     import multiprocessing as mp
 
-    return sys.platform.startswith("linux") and "fork" in mp.get_all_start_methods() and \
-        threading.active_count() == 1
+    return sys.platform.startswith("linux") and sys.version_info < (3, 12) and \
+        "fork" in mp.get_all_start_methods() and threading.active_count() == 1
 
 
 def start_method() -> str:
@@ -224,10 +236,12 @@ def prefork(workers: int, initializer, urdf_writer: bool = False) -> None:
 
 
 def take_pool(workers: int):
-    """``(pool, processes)`` of :func:`prefork` when it made one of ``workers`` processes (it is the caller's
-    now), else None."""
+    """``(pool, processes)`` of :func:`prefork` when it made one of ``workers`` processes and all of them are
+    still alive (it is the caller's now), else None (a pool of another size, or one a worker of which died
+    since, say killed for memory, is ended)."""
     global _early
-    if _early is None or _early[2] != workers:
+    if _early is None or _early[2] != workers or getattr(_early[0], "_broken", False) or \
+            not all(proc.is_alive() for proc in _early[1]):
         discard()
         return None
     pool, processes, _ = _early
@@ -242,16 +256,17 @@ def discard() -> None:
     if _early is None:
         return
     pool, processes, _ = _early
-    _early = None
-    for proc in processes:
-        if proc.is_alive():
-            proc.terminate()
-    for proc in processes:
-        proc.join(timeout=3.0)
-        if proc.is_alive():
-            proc.kill()
-            proc.join(timeout=1.0)
-    pool.shutdown(wait=True, cancel_futures=True)  # its thread ends too: this process may fork again
+    with deferred_sigint():  # a second Ctrl-C must not leave workers running
+        for proc in processes:
+            if proc.is_alive():
+                proc.terminate()
+        for proc in processes:
+            proc.join(timeout=3.0)
+            if proc.is_alive():
+                proc.kill()
+                proc.join(timeout=1.0)
+        _early = None
+        pool.shutdown(wait=True, cancel_futures=True)  # its thread ends too: this process may fork again
 
 
 def _dispatchers() -> list:

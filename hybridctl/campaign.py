@@ -72,9 +72,9 @@ _ACTUALS_MAX = 32
 
 def _actual(p, kw: dict):
     """``perturb(p.nominal(), **kw)``, built once per process for the same preset and keywords."""
-    from .perturb import perturb
+    from .perturb import cache_dir, perturb
 
-    key = (p.name, repr(sorted(kw.items())))
+    key = (p.name, repr(sorted(kw.items())), str(cache_dir()))  # another cache folder: written there too
     actual = _ACTUALS.get(key)
     if actual is None:
         actual = perturb(p.nominal(), load_geometry=False, **kw)
@@ -379,7 +379,8 @@ def _stop_pool(pool, processes) -> None:
 def _local(tasks, workers: int, meanwhile=None):
     """The records of ``tasks`` as they come, from ``workers`` local processes (or this one); ``meanwhile()``
     is called once the batches are submitted (this process waits for the workers after it)."""
-    if workers <= 1:
+    if workers <= 1 or not tasks:
+        _worker.discard()  # workers forked for the campaign and not needed (a resume with nothing left to run)
         for b in _batches(tasks, 1):
             yield from run_batch(b)
         return
@@ -392,6 +393,8 @@ def _local(tasks, workers: int, meanwhile=None):
     # deferred in this process), then raised when the pool and its processes are known, to stop them; each
     # worker ignores SIGINT.
     pool, processes, finished = None, [], False
+    died = ("a worker process died (killed by the system, out of memory?); the finished runs are kept: continue "
+            "with --resume")
     try:
         with _worker.deferred_sigint():
             early = _worker.take_pool(workers)
@@ -402,7 +405,10 @@ def _local(tasks, workers: int, meanwhile=None):
                                            initializer=_worker_init)
             # each batch carries the controllers designed here that it runs (not the start-up data of the
             # workers: a Ctrl-C while a worker starts must not cut that)
-            futures = [pool.submit(run_batch, b, _prototypes_for(b)) for b in _batches(tasks, workers)]
+            try:
+                futures = [pool.submit(run_batch, b, _prototypes_for(b)) for b in _batches(tasks, workers)]
+            except BrokenProcessPool as exc:
+                raise CampaignError(died) from exc
             processes = processes or list(getattr(pool, "_processes", {}).values())
         if meanwhile is not None:
             meanwhile()
@@ -410,8 +416,7 @@ def _local(tasks, workers: int, meanwhile=None):
             try:
                 yield from f.result()
             except BrokenProcessPool as exc:
-                raise CampaignError("a worker process died (killed by the system, out of memory?); the finished "
-                                    "runs are kept: continue with --resume") from exc
+                raise CampaignError(died) from exc
         finished = True
     finally:
         if pool is not None and finished:

@@ -244,36 +244,58 @@ def test_forkserver_restarts_when_the_environment_changes(monkeypatch):
 
 
 def test_start_methods_give_the_same_records(tmp_path, monkeypatch):
-    """HYBRIDCTL_START_METHOD=fork (workers forked while the controllers are designed), forkserver and spawn
-    (the fallbacks) give the same records; a bad value is refused naming it, before anything is written."""
+    """Workers forked while the controllers are designed (HYBRIDCTL_START_METHOD=fork, run in a fresh
+    single-threaded process, as the command line), from the forkserver, or spawned: the same records; a bad
+    value is refused naming it, before anything is written."""
+    import subprocess
+    import sys
+
     from hybridctl import _worker
 
-    kw = dict(robot="two_link", controllers=("ctc", "hybrid"), samples=3, duration=0.3, seed=3, workers=2, **QUIET)
-    methods = ["forkserver", "spawn"] + (["fork"] if _worker._fork_is_safe() else [])
-    for method in methods:
+    kw = dict(robot="two_link", controllers=("ctc", "hybrid"), samples=3, duration=0.3, seed=3, workers=2)
+    for method in ("forkserver", "spawn"):
         monkeypatch.setenv("HYBRIDCTL_START_METHOD", method)
         assert _worker.start_method() == method
-        sweep(tmp_path / method, **kw)
-        assert _worker._early is None  # the forked pool was taken and ended with the campaign
-    for method in methods[1:]:
-        assert _records(tmp_path / method) == _records(tmp_path / methods[0])
+        sweep(tmp_path / method, **kw, **QUIET)
+    assert _records(tmp_path / "spawn") == _records(tmp_path / "forkserver")
+    code = ("import sys; from hybridctl import _worker; from hybridctl.campaign import sweep; "
+            "assert _worker.start_method() == 'fork', _worker.start_method(); seen = []; "
+            "prefork = _worker.prefork; _worker.prefork = lambda *a, **k: (prefork(*a, **k), "
+            "seen.append(_worker._early is not None)); "
+            f"sweep({str(tmp_path / 'fork')!r}, progress=False, log=lambda *a: None, **{kw!r}); "
+            "assert seen == [True], seen")
+    repo = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+    if sys.platform.startswith("linux") and sys.version_info < (3, 12):
+        p = subprocess.run([sys.executable, "-c", code], cwd=repo, capture_output=True, text=True, timeout=300,
+                           env={**os.environ, "HYBRIDCTL_START_METHOD": "fork"})
+        assert p.returncode == 0, p.stderr
+        assert _records(tmp_path / "fork") == _records(tmp_path / "forkserver")
     monkeypatch.setenv("HYBRIDCTL_START_METHOD", "vfork")
     with pytest.raises(hc.errors.ParameterError, match="HYBRIDCTL_START_METHOD.*'vfork'"):
-        sweep(tmp_path / "bad", **kw)
+        sweep(tmp_path / "bad", **kw, **QUIET)
     assert not (tmp_path / "bad").exists()
+
+
+def _wait_for(predicate, timeout: float = 30.0) -> bool:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if predicate():
+            return True
+        time.sleep(0.05)
+    return predicate()
 
 
 @pytest.mark.skipif(not os.path.isdir("/proc/self/fd"), reason="reads /proc (Linux)")
 def test_forked_workers_start_at_once_ignore_sigint_and_miss_the_folder_lock(tmp_path, monkeypatch):
     """prefork forks the workers at once (children of this process, kernels loading), SIGINT ignored and not
-    blocked once started; a folder lock taken after is not theirs; take_pool hands them over once; discard
-    ends a pool nobody took; a refused campaign leaves no forked worker behind."""
+    blocked once started; a folder lock taken after is not theirs; take_pool hands them over once, not after a
+    worker died; discard ends a pool nobody took; a refused campaign leaves no forked worker behind."""
     from hybridctl import _worker
     from hybridctl.campaign import _FolderLock, _worker_init
 
     monkeypatch.setenv("HYBRIDCTL_START_METHOD", "fork")
     if not _worker._fork_is_safe():
-        pytest.skip("this process cannot be forked safely (threads)")
+        pytest.skip("this process cannot be forked safely here (threads, or Python >= 3.12)")
     _worker.prefork(2, _worker_init)
     pool, processes = _worker._early[:2]
     assert len(processes) == 2 and all(p.is_alive() for p in processes)
@@ -281,25 +303,30 @@ def test_forked_workers_start_at_once_ignore_sigint_and_miss_the_folder_lock(tmp
     assert all(int(_status(pid)["PPid"]) == os.getpid() for pid in pids)
     out = tmp_path / "locked"
     with _FolderLock(out):
-        pool.submit(os.getpid).result(timeout=60)  # started: the initializer has run
-        for pid in pids:
-            st = _status(pid)
-            assert _sigint_in(st["SigIgn"]) and not _sigint_in(st["SigBlk"]), st
+        for pid in pids:  # the initializer has run in each: SIGINT ignored, unblocked
+            assert _wait_for(lambda pid=pid: _sigint_in(_status(pid)["SigIgn"]) and
+                             not _sigint_in(_status(pid)["SigBlk"]))
             assert str(out / ".lock") not in _fd_targets(pid)
     assert _worker.take_pool(3) is None and _worker._early is None  # another size: ended, not handed over
-    for p in processes:
-        p.join(timeout=10)
-        assert not p.is_alive()
+    assert all(not p.is_alive() for p in processes)
     _worker.prefork(2, _worker_init)
     taken = _worker.take_pool(2)
     assert taken is not None and _worker.take_pool(2) is None
     taken[0].shutdown(wait=True)
+    _worker.prefork(2, _worker_init)
+    victim = _worker._early[1][0]
+    victim.kill()
+    victim.join(timeout=10)
+    assert _worker.take_pool(2) is None and _worker._early is None  # a worker died: not handed over
+    made = []
+    prefork = _worker.prefork
+    monkeypatch.setattr(_worker, "prefork", lambda *a, **k: (prefork(*a, **k), made.extend(_worker._early[1])))
     (tmp_path / "busy").mkdir()
     (tmp_path / "busy" / "notes.txt").write_text("mine")  # a folder that is not a campaign's: refused
     with pytest.raises(CampaignError):
         sweep(tmp_path / "busy", robot="two_link", controllers=("ctc",), samples=2, duration=0.05, workers=2,
               **QUIET)
-    assert _worker._early is None
+    assert len(made) == 2 and _worker._early is None and all(not p.is_alive() for p in made)
 
 
 def test_forkserver_preload_loads_only_cached_kernels(tmp_path):
@@ -365,6 +392,7 @@ def test_writes_urdfs_tells_a_cold_cache_from_a_warm_one(tmp_path, monkeypatch):
     from hybridctl.presets import resolve
 
     monkeypatch.setenv("HYBRIDCTL_CACHE", str(tmp_path / "urdf"))
+    monkeypatch.setattr(campaign, "_ACTUALS", {})  # the arms an earlier test built in this process
     scen, p = sc.get("default", "two_link"), resolve("two_link")
     assert campaign._writes_urdfs(p, scen, 3, 4, certified=False)
     sweep(tmp_path / "out", robot="two_link", controllers=("ctc",), samples=3, duration=0.05, seed=4, workers=1,

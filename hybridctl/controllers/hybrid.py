@@ -689,6 +689,7 @@ class HybridController(ControllerBase):
         if self._e_slot is not None:  # continuous joints: e = q ⊖ q_d by Pinocchio, into the state array
             self._e_slot[:] = pin.difference(self.model, q_d, q)
         m, d = self._kmodel, self._kdata
+        self._fresh = False  # until the rows are whole again
         # crba's upper triangle is what the kernel reads: no symmetrised copy; the rows are written in place
         step(t, q, v, q_d, v_d, a_d, _crba(m, d, q), _nle(m, d, q, v), self._C, self._ST, self._rows)
         self._fresh = True

@@ -322,3 +322,38 @@ def test_second_sweep_api_call_refused_while_locked(tmp_path):
     with pytest.raises(CampaignError, match="no campaign to resume"):
         sweep(tmp_path / "nothing", robot="two_link", controllers=("ctc",), samples=1, duration=0.05, resume=True,
               **QUIET)
+
+
+@pytest.mark.skipif(not os.path.isdir("/proc/self/task"), reason="reads /proc (Linux)")
+def test_ctrl_c_while_forked_workers_wait_for_the_design(tmp_path):
+    """A terminal's Ctrl-C while the campaign designs its H∞ controller (the design cache off, so it solves (17))
+    and its workers, forked before the design, wait: exit 130 with one line, nothing written, and no process of
+    the group left behind."""
+    out = tmp_path / "d"
+    env = {**_env(tmp_path), "HYBRIDCTL_DESIGN_CACHE": "off", "HYBRIDCTL_START_METHOD": "auto"}
+    p = subprocess.Popen([sys.executable, "-m", "hybridctl.cli", "sweep", "--robot", "panda", "--controllers",
+                          "ctc,hybrid", "--samples", "4", "--duration", "0.2", "--workers", "2", "--out", str(out)],
+                         cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         start_new_session=True)
+
+    def children():
+        try:
+            return [int(c) for c in open(f"/proc/{p.pid}/task/{p.pid}/children").read().split()]
+        except OSError:
+            return []
+
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(children()) < 2 and p.poll() is None:
+        time.sleep(0.01)
+    forked = children()
+    if p.poll() is not None or out.exists():
+        p.communicate()
+        pytest.skip("the design ended before the workers were seen (a warm machine)")
+    os.killpg(p.pid, signal.SIGINT)
+    _, err = p.communicate(timeout=20)
+    assert p.returncode == 130, err
+    assert err.strip() == "interrupted", err
+    assert not out.exists()
+    time.sleep(0.5)
+    assert all(not os.path.isdir(f"/proc/{c}") or open(f"/proc/{c}/stat").read().split()[2] == "Z"
+               for c in forked), forked

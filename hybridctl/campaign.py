@@ -785,7 +785,6 @@ def _stop_forkserver_on_interrupt(fn):
         try:
             return fn(*args, **kwargs)
         except KeyboardInterrupt:
-            _worker.discard()
             _worker.stop()
             raise
         finally:

@@ -113,9 +113,10 @@ def block(C: np.ndarray, name: str) -> np.ndarray:
 
 
 def new_state(C: np.ndarray, W0: np.ndarray) -> np.ndarray:
-    """The state array ST holding W = ``W0`` (p, n), its column norms, no pending step."""
+    """The state array ST holding W = ``W0`` (p, n), its column norms, no pending step, then the scratch of
+    :func:`hybrid_step_loops` (a_cmd, R⁻¹ s: n each; the network's input: m; its hidden layer: p)."""
     n, p, m = int(C[H_N]), int(C[H_P]), int(C[H_M])
-    ST = np.zeros(S_HEADER + p * n + n + p + n + n + (n + n + m + p))
+    ST = np.zeros(scratch_start(C) + n + n + m + p)
     set_weights(C, ST, W0)
     return ST
 

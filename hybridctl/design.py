@@ -85,7 +85,10 @@ Selection rule (``objective=``)
     γ⁻²I − 2R⁻¹ + ζ²R⁻¹E_bᵀE_bR⁻¹ ⪰ 0) the Schur complement
     ``[[P A0 + A0ᵀ P + Q̄ + t I, P C_h], [C_hᵀ P, −I]] ⪯ 0`` (C = C_h C_hᵀ) is an LMI in P. Stage 1
     maximises t (t* > 0 iff strictly feasible with that surface); stage 2 returns the analytic
-    centre of the set with margin ≥ θ t* (cvxpy log-det), which is unique. With the other two rules
+    centre of the set with margin ≥ θ t*, which is unique: damped Newton in numpy
+    (:func:`_newton_centre`) on the subspace ``P_ve = P_vv Λ``, from stage 1's maximiser, so that it
+    is solver-independent like ``"margin"``'s (cvxpy's log-det cone left P ~1e-4 off the centre, in
+    ~0.8 s for n = 7 against 12 ms). With the other two rules
     the surface is whatever P happens to give (for the designed two-link structure: rate 2.02 for
     ``"margin"``, 1.28 for ``"boundary"``, against the CTC's slow pole 2.09).
 
@@ -550,6 +553,16 @@ def _riccati_feasible(s: _Structure, g: float, d_scale: float = 1.0, ea_scale: f
     return _riccati(s, g, d_scale, ea_scale)[0] is not None
 
 
+def _sym_basis(m: int) -> np.ndarray:
+    """The basis E_ij + E_ji (i < j), E_ii of the symmetric m×m matrices, shape (m(m+1)/2, m, m)."""
+    iu = np.triu_indices(m)
+    K = len(iu[0])
+    basis = np.zeros((K, m, m))
+    basis[np.arange(K), iu[0], iu[1]] = 1.0
+    basis[np.arange(K), iu[1], iu[0]] = 1.0
+    return basis
+
+
 def _analytic_centre(
     s: _Structure, g: float, tau: float, X0: np.ndarray, *, tol: float = 1e-12, max_iter: int = 100
 ) -> tuple[np.ndarray, int]:
@@ -560,55 +573,70 @@ def _analytic_centre(
     convex) and the set is bounded (module docstring), so the centre exists and is unique.
     Returns (X, number of Newton steps). Raises SolverError if Newton fails.
     """
-    m = 2 * s.n
-    A0, C, Qb, Im = s.A0, s.C(g), s.Qbar(), np.eye(m)
-    iu = np.triu_indices(m)
-    K = len(iu[0])
-    basis = np.zeros((K, m, m))  # symmetric basis E_ij + E_ji (i < j), E_ii
-    basis[np.arange(K), iu[0], iu[1]] = 1.0
-    basis[np.arange(K), iu[1], iu[0]] = 1.0
+    return _newton_centre(s.A0, s.C(g), s.Qbar(), _sym_basis(2 * s.n), tau, X0, tol=tol, max_iter=max_iter)
 
-    def f(X):
-        return A0 @ X + X @ A0.T + C + X @ Qb @ X
 
-    def phi(X):
+def _newton_centre(
+    A: np.ndarray, K0: np.ndarray, Qd: np.ndarray, basis: np.ndarray, tau: float, Z0: np.ndarray, *,
+    tol: float = 1e-12, max_iter: int = 100,
+) -> tuple[np.ndarray, int]:
+    """The minimiser over Z in span(basis) of φ(Z) = −log det(−τ I − h(Z)) − log det Z, with
+    h(Z) = A Z + Z Aᵀ + K0 + Z Qd Z (Qd ⪰ 0, so h is matrix-convex and φ strictly convex), by damped
+    Newton with backtracking from a strictly feasible Z0 in that span. ``basis``: symmetric matrices,
+    shape (K, m, m), linearly independent. For the X of ``"margin"``: A = A0, K0 = C, Qd = Q̄ and every
+    symmetric matrix; for the P of ``"surface"``: A = A0ᵀ, K0 = Q̄, Qd = C and the surface's subspace.
+
+    Gradient and Hessian are exact: with S = −τ I − h(Z) and the directional derivative
+    dh_a = A E_a + E_a Aᵀ + E_a Qd Z + Z Qd E_a,
+    ∂_a φ = tr(S⁻¹ dh_a) − tr(Z⁻¹ E_a) and
+    ∂_ab φ = tr(S⁻¹ dh_a S⁻¹ dh_b) + tr(S⁻¹ (E_a Qd E_b + E_b Qd E_a)) + tr(Z⁻¹ E_a Z⁻¹ E_b).
+    Stops when the squared Newton decrement is ≤ 2 tol. Returns (Z, number of Newton steps);
+    raises SolverError if Newton fails.
+    """
+    m = A.shape[0]
+    Im = np.eye(m)
+
+    def h(Z):
+        return A @ Z + Z @ A.T + K0 + Z @ Qd @ Z
+
+    def phi(Z):
         try:
-            c1 = np.linalg.cholesky(-tau * Im - f(X))
-            c2 = np.linalg.cholesky(X)
+            c1 = np.linalg.cholesky(-tau * Im - h(Z))
+            c2 = np.linalg.cholesky(Z)
         except np.linalg.LinAlgError:
             return math.inf
         return float(-2.0 * np.log(np.diag(c1)).sum() - 2.0 * np.log(np.diag(c2)).sum())
 
-    X = 0.5 * (X0 + X0.T)
-    val = phi(X)
+    Z = 0.5 * (Z0 + Z0.T)
+    val = phi(Z)
     if not math.isfinite(val):
         raise SolverError("analytic centre: the starting point is not strictly feasible")
     for it in range(max_iter):
-        Si = np.linalg.inv(-tau * Im - f(X))
-        Xi = np.linalg.inv(X)
-        QX = Qb @ X
-        dF = A0 @ basis + basis @ A0.T + basis @ QX + QX.T @ basis  # df[E_a], (K, m, m)
-        grad = np.einsum("ij,kji->k", Si, dF) - np.einsum("ij,kji->k", Xi, basis)
-        hess = np.einsum("aij,bji->ab", Si @ dF @ Si, dF)  # tr(S⁻¹ df_a S⁻¹ df_b)
-        h2 = np.einsum("aij,bji->ab", Si @ basis @ Qb, basis)  # tr(S⁻¹ E_a Q̄ E_b)
-        hess += h2 + h2.T + np.einsum("aij,bji->ab", Xi @ basis @ Xi, basis)
+        Si = np.linalg.inv(-tau * Im - h(Z))
+        Zi = np.linalg.inv(Z)
+        QZ = Qd @ Z
+        dH = A @ basis + basis @ A.T + basis @ QZ + QZ.T @ basis  # dh[E_a], (K, m, m)
+        grad = np.einsum("ij,kji->k", Si, dH) - np.einsum("ij,kji->k", Zi, basis)
+        hess = np.einsum("aij,bji->ab", Si @ dH @ Si, dH)  # tr(S⁻¹ dh_a S⁻¹ dh_b)
+        h2 = np.einsum("aij,bji->ab", Si @ basis @ Qd, basis)  # tr(S⁻¹ E_a Qd E_b)
+        hess += h2 + h2.T + np.einsum("aij,bji->ab", Zi @ basis @ Zi, basis)
         step = -np.linalg.solve(0.5 * (hess + hess.T), grad)
         decrement = float(-grad @ step)  # Newton decrement squared
         if decrement <= 2 * tol:
-            return X, it
+            return Z, it
         D = np.einsum("k,kij->ij", step, basis)
         alpha = 1.0
         while True:  # backtracking (Armijo) inside the domain
-            Xn = X + alpha * D
-            vn = phi(Xn)
+            Zn = Z + alpha * D
+            vn = phi(Zn)
             if vn <= val - 0.25 * alpha * decrement:
                 break
             alpha *= 0.5
             if alpha < 1e-12:
                 if decrement < 1e-8:  # converged to rounding
-                    return X, it
+                    return Z, it
                 raise SolverError(f"analytic centre: line search failed (Newton decrement² {decrement:.3g})")
-        X, val = 0.5 * (Xn + Xn.T), vn
+        Z, val = 0.5 * (Zn + Zn.T), vn
     raise SolverError(f"analytic centre: no convergence in {max_iter} Newton steps")
 
 
@@ -719,7 +747,8 @@ def default_surface(Kp: np.ndarray, Kv: np.ndarray) -> np.ndarray:
 
 
 class _SurfaceLMI:
-    """The P-coordinate LMI of ``"surface"`` for one structure: stage 1 (max t) and stage 2 (centre)."""
+    """The P-coordinate LMI of ``"surface"`` for one structure: stage 1 (max t, cvxpy) and stage 2 (the analytic
+    centre, damped Newton in numpy on the surface's subspace of P, from stage 1's P)."""
 
     def __init__(self, s: _Structure, g: float, Lam: np.ndarray):
         import cvxpy as cp
@@ -733,9 +762,10 @@ class _SurfaceLMI:
                 f"(its smallest eigenvalue is {w.min():.4g}); use objective='margin' or a smaller gamma")
         keep = w > 1e-12 * max(1.0, w.max())
         self.Ch = V[:, keep] * np.sqrt(w[keep])  # C = Ch Chᵀ
-        self.s, self.m, self.Qb = s, m, s.Qbar()
+        self.s, self.m, self.Qb, self.C, self.Lam = s, m, s.Qbar(), C, np.asarray(Lam, dtype=float)
         self.P = cp.Variable((m, m), symmetric=True)
         self.cons = [self.P[n:, :n] == self.P[n:, n:] @ Lam, self.P >> 0]
+        self.P1 = None
 
     def block(self, tv):
         """[[P A0 + A0ᵀ P + Q̄ + t I, P C_h], [C_hᵀ P, −I]] as a symmetric cvxpy expression."""
@@ -745,23 +775,37 @@ class _SurfaceLMI:
         top = P @ A0 + A0.T @ P + self.Qb + tv * np.eye(self.m)
         return _sym(cp.bmat([[top, P @ Ch], [Ch.T @ P, -np.eye(Ch.shape[1])]]))
 
+    def surface_P(self, Pee: np.ndarray, Pvv: np.ndarray) -> np.ndarray:
+        """The P of the surface's subspace with blocks P_ee and P_vv: [[P_ee, Λᵀ P_vv], [P_vv Λ, P_vv]]."""
+        L = self.Lam
+        return np.block([[Pee, L.T @ Pvv], [Pvv @ L, Pvv]])
+
+    def basis(self) -> np.ndarray:
+        """A basis of the surface's subspace {P = Pᵀ : P_ve = P_vv Λ}: P_ee and P_vv free, n(n+1) matrices."""
+        n = self.s.n
+        sb, z = _sym_basis(n), np.zeros((n, n))
+        return np.array([self.surface_P(E, z) for E in sb] + [self.surface_P(z, E) for E in sb])
+
     def max_margin(self, solver: str) -> tuple[str, float | None]:
-        """Stage 1: (status, t*) of max t s.t. block(t) ⪯ 0 and the surface constraint."""
+        """Stage 1: (status, t*) of max t s.t. block(t) ⪯ 0 and the surface constraint; keeps the maximiser,
+        projected onto the subspace (the solver meets the equality to its tolerance), as stage 2's start."""
         import cvxpy as cp
 
         t = cp.Variable()
         status = _solve(cp.Problem(cp.Maximize(t), [self.block(t) << 0, *self.cons]), solver)
-        return status, (None if status not in _OK or t.value is None else float(t.value))
-
-    def centre(self, tau: float, solver: str) -> tuple[str, np.ndarray | None]:
-        """Stage 2: (status, P) of max log det(−block(τ)) + log det P under the surface constraint."""
-        import cvxpy as cp
-
-        prob = cp.Problem(cp.Maximize(cp.log_det(-self.block(tau)) + cp.log_det(self.P)), self.cons)
-        status = _solve(prob, solver)
-        if status not in _OK or self.P.value is None:
+        if status not in _OK or t.value is None or self.P.value is None:
             return status, None
-        return status, 0.5 * (self.P.value + self.P.value.T)
+        n, P = self.s.n, 0.5 * (self.P.value + self.P.value.T)
+        self.P1 = self.surface_P(P[:n, :n], P[n:, n:])
+        return status, float(t.value)
+
+    def centre(self, tau: float) -> tuple[np.ndarray, int]:
+        """Stage 2: (P, Newton steps) minimising −log det(−τI − 𝓛(P)) − log det P on the surface's subspace
+        (:func:`_newton_centre`; 𝓛(P) = A0ᵀP + PA0 + Q̄ + PCP), from stage 1's maximiser, strictly inside for
+        τ < t*. SolverError if Newton fails."""
+        if self.P1 is None:
+            raise SolverError("analytic centre: stage 1 gave no start point")
+        return _newton_centre(self.s.A0.T, self.Qb, self.C, self.basis(), tau, self.P1)
 
 
 def _solve_surface(s: _Structure, g: float, Lam: np.ndarray, theta: float, solver: str):
@@ -770,10 +814,8 @@ def _solve_surface(s: _Structure, g: float, Lam: np.ndarray, theta: float, solve
     status, t_star = lmi.max_margin(solver)
     if t_star is None or t_star <= 0:
         return status, t_star, None, ""
-    status2, Pv = lmi.centre(theta * t_star, solver)
-    if Pv is None:
-        return status2, t_star, None, ""
-    return status, t_star, Pv, f"{status}; analytic centre ({status2})"
+    P, steps = lmi.centre(theta * t_star)
+    return status, t_star, P, f"{status}; analytic centre in {steps} Newton steps"
 
 
 # --------------------------------------------------------------------------------------------------
@@ -929,14 +971,14 @@ def _surface_split(req: _Request, split: _Split, name: str):
     t = min(ts)
     if t <= 0:
         return status, t, None, ""
-    parts = []
+    parts, steps = [], 0
     for lmi in lmis:
-        status2, P = lmi.centre(req.theta * t, name)
-        if P is None:
-            return status2, t, None, ""
+        P, k = lmi.centre(req.theta * t)
         parts.append(P)
+        steps = max(steps, k)
     P = split.assemble(req.s.n, parts)
-    return status, t, 0.5 * (P + P.T), f"{status}; analytic centre ({status2}); {split.describe()}"
+    return status, t, 0.5 * (P + P.T), (f"{status}; analytic centre in ≤ {steps} Newton steps per block; "
+                                        f"{split.describe()}")
 
 
 # --------------------------------------------------------------------------------------------------

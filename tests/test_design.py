@@ -532,6 +532,75 @@ def test_surface_objective_fixes_sliding_dynamics():
         np.testing.assert_allclose(np.linalg.eigvals(np.linalg.solve(S[:, n:], S[:, :n])).real, 3.0, rtol=1e-6)
 
 
+def _surface_case(n: int) -> dict:
+    D = np.vstack([np.zeros((n, n)), np.eye(n)])
+    return dict(Kp=100, Kv=50, Q=20, R=10, D=D, Ea=0.1 * np.hstack([100 * np.eye(n), 50 * np.eye(n)]),
+                Eb=0.1 * np.eye(n), gamma=0.4)
+
+
+@pytest.mark.parametrize("n", [2, 3])
+def test_surface_design_is_the_analytic_centre(n):
+    """'surface' P minimises the barrier φ(P) = −log det(−½t* I − 𝓛(P)) − log det P on the surface's subspace
+    {P_ve = P_vv Λ}: its directional derivatives there, by central differences on 𝓛 recomputed in numpy, vanish,
+    every step along them raises φ, and cvxpy's log-det maximiser (the former stage 2) lands on it."""
+    import cvxpy as cp
+
+    from hybridctl.design import design_hinf, lmi_lhs
+
+    kw = _surface_case(n)
+    d = design_hinf(n=n, objective="surface", **kw)
+    tau = 0.5 * d.max_margin
+    lam = (50 - np.sqrt(2100)) / 2 * np.eye(n)
+
+    def phi(P):
+        s1, l1 = np.linalg.slogdet(-tau * np.eye(2 * n) - lmi_lhs(P, **kw))
+        s2, l2 = np.linalg.slogdet(P)
+        return -l1 - l2 if s1 > 0 and s2 > 0 else np.inf
+
+    def along(Pee, Pvv):  # a direction in the subspace
+        return np.block([[Pee, lam @ Pvv], [Pvv @ lam, Pvv]])
+
+    rng = np.random.default_rng(0)
+    h, base, scale = 1e-3, phi(d.P), np.abs(d.P).max()
+    for _ in range(6):
+        a, b = rng.standard_normal((2, n, n))
+        E = along(a + a.T, b + b.T)
+        E /= np.abs(E).max()
+        up, down = phi(d.P + h * E), phi(d.P - h * E)
+        slope, curvature = (up - down) / (2 * h), (up + down - 2 * base) / h**2
+        # the minimum along E is within 1e-6 of P (entries up to ~600); cvxpy's log-det centre was ~1e-5 off
+        assert curvature > 0 and abs(slope) <= 1e-6 * curvature
+        assert up > base and down > base
+    S = d.P[n:]
+    assert np.abs(S[:, :n] - S[:, n:] @ lam).max() <= 1e-12 * scale  # on the subspace, exactly
+
+    P = cp.Variable((2 * n, 2 * n), symmetric=True)
+    A0 = np.block([[np.zeros((n, n)), np.eye(n)], [-100 * np.eye(n), -50 * np.eye(n)]])
+    lhs_const = lmi_lhs(np.zeros((2 * n, 2 * n)), **kw)  # Q̄
+    C = (lmi_lhs(np.eye(2 * n), **kw) - lhs_const - A0 - A0.T)  # 𝓛(I) = A0 + A0ᵀ + Q̄ + C
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    Ch = V[:, w > 1e-9] * np.sqrt(w[w > 1e-9])
+    top = P @ A0 + A0.T @ P + lhs_const + tau * np.eye(2 * n)
+    M = cp.bmat([[top, P @ Ch], [Ch.T @ P, -np.eye(Ch.shape[1])]])
+    cp.Problem(cp.Maximize(cp.log_det(-0.5 * (M + M.T)) + cp.log_det(P)),
+               [P[n:, :n] == P[n:, n:] @ lam]).solve(solver="CLARABEL")
+    np.testing.assert_allclose(d.P, P.value, rtol=0, atol=2e-4 * scale)  # cvxpy's log-det: P to ~1e-4
+    assert phi(d.P) <= phi(0.5 * (P.value + P.value.T)) + 1e-9
+
+
+def test_surface_design_is_solver_independent():
+    """Clarabel and SCS give the same 'surface' P (stage 1's t* to solver tolerance, then the same Newton
+    centre), both verified; before its centre was solved by Newton, the two differed at the 1e-4 level."""
+    from hybridctl.design import design_hinf
+
+    kw = _surface_case(7)
+    a = design_hinf(n=7, objective="surface", solver="CLARABEL", **kw)
+    b = design_hinf(n=7, objective="surface", solver="scs", **kw)
+    assert (a.solver, b.solver) == ("CLARABEL", "SCS")
+    np.testing.assert_allclose(a.P, b.P, rtol=0, atol=1e-6 * np.abs(a.P).max())
+    assert "Newton" in a.status
+
+
 def test_surface_objective_infeasible_is_an_error():
     """With the printed (infeasible) structure, objective='surface' raises InfeasibleDesign too."""
     import hybridctl as hc
@@ -571,8 +640,8 @@ def test_decoupled_blocks_lose_nothing(objective, monkeypatch):
     scale = np.abs(full.P).max()
     joint = np.r_[np.arange(n), np.arange(n)]  # joint of each state coordinate
     cross = joint[:, None] != joint[None, :]
-    # "surface" centres come from cvxpy's log-det (objective to ~1e-8, so P to ~1e-4); "margin" from Newton
-    tol = {"boundary": 1e-9, "margin": 1e-5, "surface": 1e-3}[objective]
+    # "margin" and "surface" centres come from Newton at θ t*, t* from the solver (to ~1e-8)
+    tol = {"boundary": 1e-9, "margin": 1e-5, "surface": 1e-5}[objective]
     assert np.abs(full.P[cross]).max() <= 1e-5 * scale
     assert np.all(split.P[cross] == 0)
     np.testing.assert_allclose(split.P, full.P, rtol=0, atol=tol * scale)

@@ -3,9 +3,8 @@
 Imported by that forkserver only (``multiprocessing.forkserver.main`` imports it before it saves the
 signal handlers that every forked worker starts with): SIGINT is ignored first, then the worker side of a
 campaign of the paper's controllers ((3)-(5), (10)-(13), LMI (17)) is imported and its compiled kernels
-loaded (:func:`hybridctl._worker.load_cached_kernels`); yourdfpy, which writes perturbed URDFs, follows it
-in the preload list when the campaign will write some (:data:`hybridctl._worker.URDF_WRITER`). Imported
-anywhere else, it does nothing.
+loaded (:func:`hybridctl._worker.load_cached_kernels`), with lxml, which reads and writes the perturbed
+URDFs. Imported anywhere else, it does nothing.
 """
 
 from __future__ import annotations

@@ -134,14 +134,8 @@ def _ensure_tracker() -> None:
         signal.pthread_sigmask(signal.SIG_SETMASK, mask)
 
 
-#: Imported by the forkserver after :data:`PRELOAD` when the workers will write perturbed URDFs (``perturb``'s
-#: URDF reader and writer: about 1 s, once there instead of in each worker).
-URDF_WRITER = "yourdfpy"
-
-
-def start(urdf_writer: bool = False) -> None:
-    """Start the preloaded forkserver now (its imports then overlap the caller's own work), SIGINT blocked;
-    ``urdf_writer``: it also imports :data:`URDF_WRITER`.
+def start() -> None:
+    """Start the preloaded forkserver now (its imports then overlap the caller's own work), SIGINT blocked.
 
     Idempotent: a running forkserver started under the same conditions is kept (whatever it preloaded: a
     worker imports what is missing). A no-op under ``spawn``.
@@ -156,7 +150,7 @@ def start(urdf_writer: bool = False) -> None:
         stop()  # its workers would not see what spawned ones see: a new one
     with deferred_sigint():
         _ensure_tracker()  # first: started by the forkserver's launch, it would unblock SIGINT here
-        forkserver.set_forkserver_preload([PRELOAD, URDF_WRITER] if urdf_writer else [PRELOAD])
+        forkserver.set_forkserver_preload([PRELOAD])
         _started = now  # (before the launch: a Ctrl-C cannot come in between, it is deferred)
         forkserver.ensure_running()
 
@@ -200,19 +194,13 @@ def context():
 _early: tuple | None = None
 
 
-def warm(urdf_writer: bool) -> int:
-    """A forked worker's first job: load the compiled kernels from numba's cache and, when the campaign will
-    write URDFs, import :data:`URDF_WRITER`, while the campaign's process designs the controllers."""
-    n = load_cached_kernels()
-    if urdf_writer:
-        try:
-            __import__(URDF_WRITER)
-        except ImportError:
-            pass
-    return n
+def warm() -> int:
+    """A forked worker's first job: load the compiled kernels from numba's cache while the campaign's process
+    designs the controllers."""
+    return load_cached_kernels()
 
 
-def prefork(workers: int, initializer, urdf_writer: bool = False) -> None:
+def prefork(workers: int, initializer) -> None:
     """Get the ``workers`` local worker processes going now, while the caller designs the controllers: forked at
     once where :func:`start_method` is ``fork`` (each then loads the kernels, :func:`warm`; 0.05 s instead
     of the forkserver's 1–2 s of imports), else the forkserver started (:func:`start`). The caller must be
@@ -223,7 +211,7 @@ def prefork(workers: int, initializer, urdf_writer: bool = False) -> None:
     method = start_method()
     if method != "fork":
         if method == "forkserver":
-            start(urdf_writer=urdf_writer)
+            start()
         return
     import multiprocessing as mp
     from concurrent.futures import ProcessPoolExecutor
@@ -231,7 +219,7 @@ def prefork(workers: int, initializer, urdf_writer: bool = False) -> None:
     with deferred_sigint():
         pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("fork"), initializer=initializer)
         for _ in range(workers):  # a fork context starts every process at the first submit
-            pool.submit(warm, urdf_writer)
+            pool.submit(warm)
         _early = (pool, list(getattr(pool, "_processes", {}).values()), workers)
 
 
@@ -303,5 +291,5 @@ def load_cached_kernels() -> int:
     return loaded
 
 
-__all__ = ["PRELOAD", "URDF_WRITER", "START_METHODS", "start_method", "start", "stop", "context", "deferred_sigint",
+__all__ = ["PRELOAD", "START_METHODS", "start_method", "start", "stop", "context", "deferred_sigint",
            "load_cached_kernels", "warm", "prefork", "take_pool", "discard"]

@@ -107,19 +107,6 @@ def _prepare(task: dict, scen, p):
     return actual, _experiment(p, scen, actual, s, task)
 
 
-def _writes_urdfs(preset, scen, samples: int, seed, certified: bool) -> bool:
-    """Whether the workers will write perturbed URDFs (then they need yourdfpy, 1 s to import in each): a
-    certified campaign, or a sample among the first 64 whose URDF is not in the index of
-    :func:`~hybridctl.perturb.is_cached` (a campaign run before, or a cold cache)."""
-    from .perturb import is_cached
-
-    if certified:
-        return True
-    nominal = preset.nominal()
-    return not all(is_cached(nominal, load_geometry=False, **_perturbation(scen.sample(i, seed), preset))
-                   for i in range(min(samples, 64)))
-
-
 def _record(rec: dict, r, dt: float, actual) -> dict:
     """The outcome of a run into its record."""
     sat = r.saturation["count"]
@@ -766,9 +753,8 @@ def _validate(robot, scenario, controllers, samples, duration, seed, backend, wo
     nv = preset.nominal().nv
     check_horizon(duration, dt, nv, runs=workers if backend == "local" else 1)
     if backend == "local" and workers > 1:  # the workers start while the controllers are designed here (forked
-        # now, before the folder lock, or their forkserver imports); with the URDF writer when they will write
-        # URDFs (each would import it at its first sample, else)
-        _worker.prefork(workers, _worker_init, urdf_writer=_writes_urdfs(preset, scen, samples, seed, certified))
+        # now, before the folder lock, or their forkserver imports)
+        _worker.prefork(workers, _worker_init)
     for c in controllers:
         try:
             _preflight(robot, c, float(dt))

@@ -4,7 +4,8 @@ The paper's robust hybrid controller is designed on a nominal model
 ``M0, C0, G0`` (Eq. (7)) and run on an actual robot whose ``M, C, G`` differ
 from it (Sect. 4: nominal m = 4 kg, l = 1 m; actual m = 8 kg, l = 1.2 m).
 :func:`perturb` builds such an actual plant: it reads the nominal's URDF with
-yourdfpy, rescales masses, lengths, inertias and centres of mass link by link,
+lxml (once per process and nominal), rescales masses, lengths, inertias and centres
+of mass link by link in a copy of that tree (every other element is kept as written),
 optionally adds a payload, writes the result as a new URDF and builds a
 :class:`~hybridctl.models.RobotModel` from it with the nominal's locked joints,
 gravity and home configuration. The written file is kept on disk
@@ -52,15 +53,13 @@ same file, and files are kept for inspection (delete the folder to clean up).
 In the default folder, each file is also indexed by the call's inputs (``index/<key>.json``: the record,
 the file's SHA-256): a later call with the same nominal URDF (its bytes), the same inputs and name, by
 the same version of this module, is built from that file, without parsing, rescaling and writing the
-URDF again (a few milliseconds instead of a few dozen, and no yourdfpy import, 1–2 s per process: what
-a campaign's workers repeat for every sample). A file that changed, a nominal modified after loading, a
+URDF again (what a campaign's workers repeat for every sample). A file that changed, a nominal modified after loading, a
 seed drawn afresh or an ``out_dir`` take the full path.
 """
 
 from __future__ import annotations
 
 import hashlib
-import inspect
 import json
 import os
 import re
@@ -83,7 +82,7 @@ from .errors import (
 from .models import TRIANGLE_TOL, RobotModel, as_robot_model, build_from_urdf, check_same_joints
 
 #: Bumped whenever the writer changes what it writes, so cached files from an older version are not reused.
-_FORMAT = "hybridctl.perturb/1"
+_FORMAT = "hybridctl.perturb/2"
 
 #: Default relative tolerance of :func:`inertia_is_physical`.
 INERTIA_TOL = 1e-9
@@ -185,47 +184,59 @@ def _safe_name(text: str) -> str:
 
 
 # ------------------------------------------------------------------------------------------------
-# Reading and writing URDFs with yourdfpy
+# Reading and writing URDFs (lxml: the nominal's own tree, edited in place)
 # ------------------------------------------------------------------------------------------------
-def _yourdfpy():
-    import yourdfpy  # imported lazily: it pulls in trimesh
-
-    return yourdfpy
-
-
-def _load_urdf(path: Path):
-    """Parse ``path`` with yourdfpy, keeping every filename exactly as written (no scene, no meshes)."""
-    ydp = _yourdfpy()
-    try:
-        return ydp.URDF.load(
-            str(path),
-            build_scene_graph=False,
-            build_collision_scene_graph=False,
-            load_meshes=False,
-            load_collision_meshes=False,
-            filename_handler=ydp.filename_handler_null,
-        )
-    except Exception as exc:  # yourdfpy raises assorted lxml / KeyError / ValueError
-        raise URDFError(f"yourdfpy could not parse {str(path)!r}: {type(exc).__name__}: {exc}") from exc
-
-
 _INERTIA_ATTRS = ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")
 
+#: Parsed nominal URDFs of this process, by path and SHA-256 of their bytes (a campaign perturbs one nominal
+#: hundreds of times: it is parsed once); a few at most.
+_NOMINALS: dict = {}
+_NOMINALS_MAX = 8
 
-def _check_inertials(path: Path) -> None:
-    """Refuse <inertial> elements that yourdfpy and Pinocchio would read differently.
 
-    yourdfpy fills a missing ``<inertia>`` attribute with 1 (diagonal) or 0, and a
-    missing mass value with 0, while Pinocchio's parser (urdfdom) drops the whole
-    ``<inertial>`` of such a link: the "perturbed" model would then differ from
-    the nominal even with every scale at 1.
-    """
+def _parse_nominal(path: Path, data: bytes):
+    """The root element of the URDF ``data`` (read from ``path``), parsed once per process; every perturbation
+    edits a deep copy of it. URDFError if it is not well-formed XML."""
     from lxml import etree
 
+    key = (str(path), hashlib.sha256(data).digest())
+    root = _NOMINALS.get(key)
+    if root is None:
+        try:
+            root = etree.fromstring(data, etree.XMLParser(remove_blank_text=False, resolve_entities=False))
+        except etree.XMLSyntaxError as exc:
+            raise URDFError(f"{str(path)!r} is not well-formed XML: {exc}") from exc
+        if root.tag != "robot":
+            raise URDFError(f"{str(path)!r} is not a URDF: its root element is <{root.tag}>, not <robot>")
+        if len(_NOMINALS) >= _NOMINALS_MAX:
+            _NOMINALS.pop(next(iter(_NOMINALS)))
+        _NOMINALS[key] = root
+    return root
+
+
+def _floats(text, n: int, what: str) -> np.ndarray:
+    """``"a b c"`` as a float array of ``n`` values; URDFError naming ``what`` otherwise."""
     try:
-        root = etree.parse(str(path)).getroot()
-    except etree.XMLSyntaxError as exc:
-        raise URDFError(f"{str(path)!r} is not well-formed XML: {exc}") from exc
+        out = np.array([float(x) for x in (text or "").split()], dtype=float)
+    except ValueError:
+        out = np.zeros(0)
+    if out.shape != (n,):
+        raise URDFError(f"{what} is {text!r}: expected {n} numbers")
+    return out
+
+
+def _text(values) -> str:
+    """Numbers as a URDF attribute, each written so that it reads back exactly (``repr``)."""
+    return " ".join(repr(float(v)) for v in np.atleast_1d(values))
+
+
+def _check_inertials(root, path: Path) -> None:
+    """Refuse <inertial> elements that Pinocchio would drop while perturb scales them.
+
+    Pinocchio's parser (urdfdom) drops the whole ``<inertial>`` of a link whose ``<inertia>`` lacks an
+    attribute or whose ``<mass>`` has no value: the "perturbed" model would then silently keep (or lose) a
+    body the record says was scaled.
+    """
     for link in root.iterfind("link"):
         for inertial in link.iterfind("inertial"):
             inertia, mass = inertial.find("inertia"), inertial.find("mass")
@@ -239,48 +250,91 @@ def _check_inertials(path: Path) -> None:
                     what = "no <mass value=...>"
                 raise URDFError(
                     f"link {link.get('name')!r} of {str(path)!r} has an <inertial> with {what}; Pinocchio "
-                    "ignores such an <inertial> and yourdfpy fills in defaults, so perturb refuses it: "
-                    "complete the element"
+                    "ignores such an <inertial>, so perturb refuses it: complete the element"
                 )
 
 
-def _writer_class():
-    """A yourdfpy URDF subclass whose joints keep <mimic>, <calibration> and <safety_controller>.
+class _Link:
+    """One <link> of the tree being perturbed, with its <inertial> read as numbers."""
 
-    yourdfpy 0.0.60 parses those elements but its ``_write_joint`` drops them; its own
-    ``_write_safety_controller`` would also write ``"None"`` for absent attributes.
-    """
-    ydp = _yourdfpy()
+    def __init__(self, elem, path: Path):
+        self.elem, self.name = elem, elem.get("name")
+        self.inertial = elem.find("inertial")
+        self.mass = self.inertia = self.com = None
+        if self.inertial is None:
+            return
+        where = f"link {self.name!r} of {str(path)!r}"
+        i = self.inertial.find("inertia")
+        try:
+            self.mass = float(self.inertial.find("mass").get("value"))
+            ixx, ixy, ixz, iyy, iyz, izz = (float(i.get(a)) for a in _INERTIA_ATTRS)
+        except ValueError as exc:
+            raise URDFError(f"the <inertial> of {where} has a value that is not a number: {exc}") from None
+        self.inertia = np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+        origin = self.inertial.find("origin")
+        self.com = np.zeros(3) if origin is None or origin.get("xyz") is None else \
+            _floats(origin.get("xyz"), 3, f"the <inertial> origin xyz of {where}")
+
+    def write_inertial(self) -> None:
+        """Write mass, inertia and CoM back into the tree."""
+        from lxml import etree
+
+        self.inertial.find("mass").set("value", repr(float(self.mass)))
+        i = self.inertial.find("inertia")
+        for a, (r, c) in zip(_INERTIA_ATTRS, ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
+            i.set(a, repr(float(self.inertia[r, c])))
+        origin = self.inertial.find("origin")
+        if origin is None:
+            origin = etree.SubElement(self.inertial, "origin", rpy="0 0 0")
+        origin.set("xyz", _text(self.com))
+
+
+class _Tree:
+    """A deep copy of the nominal's URDF tree, its links and joints, edited by :func:`perturb`."""
+
+    def __init__(self, nominal_root, path: Path):
+        import copy
+
+        self.root, self.path = copy.deepcopy(nominal_root), path
+        self.links = [_Link(e, path) for e in self.root.iterfind("link")]
+        self.joints = {}
+        for j in self.root.iterfind("joint"):
+            parent, child = j.find("parent"), j.find("child")
+            self.joints[j.get("name")] = (j, j.get("type"), None if parent is None else parent.get("link"),
+                                          None if child is None else child.get("link"))
+
+    @property
+    def link_names(self) -> list[str]:
+        return [lk.name for lk in self.links]
+
+    def static_links(self) -> set[str]:
+        """The root link and the links fixed to it (through fixed joints only): they never move.
+
+        Their inertia does not enter M, C or G, so a placeholder there (vendor URDFs put tiny
+        non-physical ones on sensors and antennas of the base) never blocks :func:`perturb`.
+        """
+        children = {c for (_, _, _, c) in self.joints.values()}
+        static = {lk.name for lk in self.links if lk.name not in children}
+        grew = True
+        while grew:
+            grew = False
+            for _, kind, parent, child in self.joints.values():
+                if kind == "fixed" and parent in static and child not in static:
+                    static.add(child)
+                    grew = True
+        return static
+
+
+def _write_urdf(tree: _Tree, path: Path, src: Path, digest: str) -> bytes:
+    """Serialise the edited tree to ``path`` atomically, with a comment saying where it came from; the bytes
+    written."""
     from lxml import etree
 
-    def _sub(parent, tag, values):
-        attrib = {k: str(v) for k, v in values.items() if v is not None}
-        etree.SubElement(parent, tag, attrib=attrib)
-
-    class _Writer(ydp.URDF):
-        def _write_joint(self, xml_parent, joint):
-            super()._write_joint(xml_parent, joint)
-            elem = xml_parent[-1]
-            if joint.mimic is not None:
-                m = joint.mimic
-                _sub(elem, "mimic", {"joint": m.joint, "multiplier": m.multiplier, "offset": m.offset})
-            if joint.calibration is not None:
-                c = joint.calibration
-                _sub(elem, "calibration", {"rising": c.rising, "falling": c.falling})
-            if joint.safety_controller is not None:
-                s = joint.safety_controller
-                _sub(
-                    elem,
-                    "safety_controller",
-                    {
-                        "soft_lower_limit": s.soft_lower_limit,
-                        "soft_upper_limit": s.soft_upper_limit,
-                        "k_position": s.k_position,
-                        "k_velocity": s.k_velocity,
-                    },
-                )
-
-    return _Writer
+    comment = f"<!-- written by hybridctl.perturb from {src.name} (perturbation {digest}) -->\n"
+    body = etree.tostring(tree.root, encoding="utf-8", xml_declaration=False)
+    data = b'<?xml version="1.0" encoding="utf-8"?>\n' + comment.encode() + body + b"\n"
+    _write_atomic(path, data)
+    return data
 
 
 def _write_atomic(path: Path, data: bytes) -> None:
@@ -354,7 +408,7 @@ def _resolve_payload_frame(frame, links: list[str], joints: dict) -> str:
     if frame in links:
         return frame
     if frame in joints:
-        return joints[frame].child
+        return joints[frame][3]
     raise FrameNotFoundError(
         f"payload_frame {frame!r} is neither a link nor a joint of the URDF; its links are {links}"
     )
@@ -372,37 +426,40 @@ def _unique(name: str, taken) -> str:
 # ------------------------------------------------------------------------------------------------
 # Geometry scaling
 # ------------------------------------------------------------------------------------------------
-def _scale_origin(origin, s: float):
-    if origin is None or s == 1.0:
-        return origin
-    out = np.array(origin, dtype=float)
-    out[:3, 3] *= s
-    return out
-
-
-def _scale_geometry(geometry, s: float, urdf_dir: Path) -> None:
-    if geometry is None:
-        return
-    if geometry.mesh is not None:
-        mesh = geometry.mesh
-        fname = mesh.filename or ""
-        # A relative path would no longer resolve once the file is written elsewhere: make it absolute.
-        if fname and "://" not in fname and not os.path.isabs(fname):
-            mesh.filename = str((urdf_dir / fname).resolve())
-        if s != 1.0:
-            if mesh.scale is None:
-                mesh.scale = np.full(3, s)
-            else:
-                mesh.scale = np.asarray(mesh.scale, dtype=float) * s
+def _scale_origin(elem, s: float, what: str) -> None:
+    """Scale the translation of ``elem``'s <origin> by ``s`` (its rotation is kept as written)."""
     if s == 1.0:
         return
-    if geometry.box is not None:
-        geometry.box.size = np.asarray(geometry.box.size, dtype=float) * s
-    if geometry.cylinder is not None:
-        geometry.cylinder.radius *= s
-        geometry.cylinder.length *= s
-    if geometry.sphere is not None:
-        geometry.sphere.radius *= s
+    origin = elem.find("origin")
+    if origin is None or origin.get("xyz") is None:
+        return  # at the parent frame's origin: scaling keeps it there
+    origin.set("xyz", _text(s * _floats(origin.get("xyz"), 3, f"the origin xyz of {what}")))
+
+
+def _scale_geometry(item, s: float, urdf_dir: Path, what: str) -> None:
+    """Scale a <visual> or <collision> geometry by ``s``; make a relative mesh path absolute."""
+    geometry = item.find("geometry")
+    if geometry is None:
+        return
+    mesh = geometry.find("mesh")
+    if mesh is not None:
+        fname = mesh.get("filename") or ""
+        # A relative path would no longer resolve once the file is written elsewhere: make it absolute.
+        if fname and "://" not in fname and not os.path.isabs(fname):
+            mesh.set("filename", str((urdf_dir / fname).resolve()))
+        if s != 1.0:
+            scale = mesh.get("scale")
+            old = np.ones(3) if scale is None else _floats(scale, 3, f"the mesh scale of {what}")
+            mesh.set("scale", _text(np.full(3, s) if scale is None else old * s))
+    if s == 1.0:
+        return
+    for tag, attrs, n in (("box", ("size",), 3), ("cylinder", ("radius", "length"), 1), ("sphere", ("radius",), 1)):
+        shape = geometry.find(tag)
+        if shape is None:
+            continue
+        for a in attrs:
+            if shape.get(a) is not None:
+                shape.set(a, _text(_floats(shape.get(a), n, f"the {tag} {a} of {what}") * s))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -499,7 +556,8 @@ def perturb(
     FrameNotFoundError
         ``payload_frame`` is not a link or joint of the URDF.
     URDFError
-        The nominal's URDF cannot be parsed by yourdfpy or the result by Pinocchio.
+        The nominal's URDF is not well-formed, has an incomplete or non-numeric ``<inertial>``, or the
+        result cannot be parsed by Pinocchio.
     ModelMismatchError
         ``nominal.model`` no longer matches its URDF (its total mass differs: modified after
         loading), or the perturbed model does not have the nominal's joints (should not happen).
@@ -529,10 +587,9 @@ def perturb(
     reuse = _Reuse.of(nominal, inputs, out_dir, name)
     if reuse is not None and reuse.entry is not None:  # written before from the same inputs: built from that file
         return _build(reuse.nominal, reuse.path, reuse.src, reuse.entry["record"], load_geometry, reuse.entry["name"])
-    nominal, src, src_bytes, robot = _read_nominal(nominal)
-    links = [link.name for link in robot.links]
-    joints = {j.name: j for j in robot.joints}
-    static = _static_links(robot)
+    nominal, src, src_bytes, tree = _read_nominal(nominal)
+    links, joints = tree.link_names, tree.joints
+    static = tree.static_links()
 
     # -- parameters -------------------------------------------------------------------------------
     factors = _link_factors(links, mass_scale, length_scale, inertia_scale, com_shift, mass_spread, com_spread, seed)
@@ -550,11 +607,11 @@ def perturb(
     geometry = nominal.visual_model is not None if load_geometry is None else bool(load_geometry)
 
     # -- apply, link by link; payload; validate ---------------------------------------------------
-    per_link = _scaled_links(robot, factors, static, src)
+    per_link = _scaled_links(tree, factors, static, src)
     payload_record = None
     if m_pay > 0:
-        payload_record = _add_payload(robot, m_pay, r_pay, p_com, payload_frame, frame_link, links, joints)
-    _validate_result(robot, per_link, static)
+        payload_record = _add_payload(tree, m_pay, r_pay, p_com, payload_frame, frame_link)
+    _validate_result(tree, per_link, static)
 
     # -- record, name, write ----------------------------------------------------------------------
     record = _record(nominal, src, src_bytes, inputs, factors["seed"], per_link, payload_record)
@@ -563,25 +620,11 @@ def perturb(
         raise ParameterError(f"name must be a non-empty string, got {name!r}")
     folder = Path(out_dir).expanduser() if out_dir is not None else cache_dir()
     path = (folder / f"{_safe_name(model_name)}-{record['hash']}.urdf").resolve()
-    data = _write_urdf(robot, path, src, record["hash"])
+    data = _write_urdf(tree, path, src, record["hash"])
     record["urdf_path"] = str(path)
     if reuse is not None:
         reuse.remember(record, data, _model_mass(nominal), model_name)
     return _build(nominal, path, src, record, geometry, model_name)
-
-
-def is_cached(nominal, **kw) -> bool:
-    """True when ``perturb(nominal, **kw)`` would be built from the index of files written before (no URDF
-    parsed or written, no yourdfpy import: :class:`_Reuse`); False otherwise, also for inputs perturb would
-    refuse. A campaign asks it before its workers start (whether they will need the URDF writer)."""
-    inputs = {k: v.default for k, v in _PERTURB_DEFAULTS.items()}
-    unknown = set(kw) - set(inputs) - {"load_geometry"}
-    if unknown:
-        return False
-    inputs.update((k, v) for k, v in kw.items() if k in inputs)
-    name, out_dir = inputs.pop("name"), inputs.pop("out_dir")
-    reuse = _Reuse.of(nominal, inputs, out_dir, name)
-    return reuse is not None and reuse.entry is not None
 
 
 def _build(nominal, path: Path, src: Path, record: dict, load_geometry, name: str) -> RobotModel:
@@ -637,8 +680,8 @@ _SOURCE: list = []  # this module's source hash, read once
 class _Reuse:
     """The perturbed URDFs written before, by their inputs: a perturbation of the same nominal URDF (its bytes),
     with the same inputs (types included), name and folder, by this very code (its source hash), is the
-    same file and record; it is built from that file, without parsing and writing the URDF again (nor
-    importing yourdfpy). An index entry ``<cache_dir()>/index/<key>.json`` holds the record, the file's
+    same file and record; it is built from that file, without parsing, rescaling and writing the URDF again.
+    An index entry ``<cache_dir()>/index/<key>.json`` holds the record, the file's
     SHA-256, the model's name and the nominal model's total mass (a nominal modified after loading takes
     the full path, which refuses it); a file that changed or vanished is written again."""
 
@@ -698,7 +741,8 @@ class _Reuse:
 # The steps of perturb(), in order
 # ------------------------------------------------------------------------------------------------
 def _read_nominal(nominal):
-    """(nominal RobotModel, URDF path, its bytes, yourdfpy robot), refusing what perturb cannot rewrite."""
+    """(nominal RobotModel, URDF path, its bytes, a :class:`_Tree` to edit), refusing what perturb cannot
+    rewrite."""
     if isinstance(nominal, pin.Model) or (isinstance(nominal, RobotModel) and nominal.urdf_path is None):
         what = "a bare pinocchio.Model" if isinstance(nominal, pin.Model) else f"model {nominal.name!r}"
         raise ParameterError(
@@ -710,15 +754,12 @@ def _read_nominal(nominal):
     if not src.is_file():
         raise ModelNotFoundError(f"the nominal's URDF {str(src)!r} does not exist any more")
     src_bytes = src.read_bytes()
-    _check_inertials(src)
-    robot = _load_urdf(src).robot
+    root = _parse_nominal(src, src_bytes)
+    _check_inertials(root, src)
+    tree = _Tree(root, src)
     # perturb works from the file: refuse a nominal whose in-memory model no longer matches it.
     # (A mass urdfdom cannot read, e.g. "nan" on a link that never moves, is dropped by Pinocchio.)
-    m_file = sum(
-        float(lk.inertial.mass)
-        for lk in robot.links
-        if lk.inertial is not None and lk.inertial.mass is not None and np.isfinite(float(lk.inertial.mass))
-    )
+    m_file = sum(lk.mass for lk in tree.links if lk.mass is not None and np.isfinite(lk.mass))
     m_model = sum(nominal.model.inertias[i].mass for i in range(nominal.model.njoints))
     if not abs(m_file - m_model) <= 1e-9 * max(1.0, m_file):
         raise ModelMismatchError(
@@ -726,25 +767,7 @@ def _read_nominal(nominal):
             f"({str(src)!r}); perturb rewrites the URDF, so a model modified after loading cannot be "
             "perturbed: write the modified parameters into a URDF and load that"
         )
-    return nominal, src, src_bytes, robot
-
-
-def _static_links(robot) -> set[str]:
-    """The root link and the links fixed to it (through fixed joints only): they never move.
-
-    Their inertia does not enter M, C or G, so a placeholder there (vendor URDFs put tiny
-    non-physical ones on sensors and antennas of the base) never blocks :func:`perturb`.
-    """
-    children = {j.child for j in robot.joints}
-    static = {lk.name for lk in robot.links if lk.name not in children}
-    grew = True
-    while grew:
-        grew = False
-        for j in robot.joints:
-            if j.type == "fixed" and j.parent in static and j.child not in static:
-                static.add(j.child)
-                grew = True
-    return static
+    return nominal, src, src_bytes, tree
 
 
 def _link_factors(links, mass_scale, length_scale, inertia_scale, com_shift, mass_spread, com_spread, seed) -> dict:
@@ -780,11 +803,11 @@ def _link_factors(links, mass_scale, length_scale, inertia_scale, com_shift, mas
     }
 
 
-def _scaled_links(robot, factors: dict, static: set[str], src: Path) -> dict:
+def _scaled_links(tree: _Tree, factors: dict, static: set[str], src: Path) -> dict:
     """Scale every link in place (mass, CoM, inertia, geometry) and every joint origin; the per-link record."""
     urdf_dir = src.parent
     per_link = {}
-    for i, link in enumerate(robot.links):
+    for i, link in enumerate(tree.links):
         ln = link.name
         sl = factors["length"][ln]
         sm = factors["mass"][ln] * float(factors["spread_m"][i])
@@ -802,57 +825,62 @@ def _scaled_links(robot, factors: dict, static: set[str], src: Path) -> dict:
             entry.update(_scale_inertial(link, sl, sm, rot, shift, ln in static, src))
         else:
             entry.update(mass_nominal=0.0, mass=0.0, com_shift=[0.0, 0.0, 0.0], com=None)
-        for item in list(link.visuals) + list(link.collisions):
-            item.origin = _scale_origin(item.origin, sl)
-            _scale_geometry(item.geometry, sl, urdf_dir)
+        for kind in ("visual", "collision"):
+            for item in link.elem.iterfind(kind):
+                what = f"a <{kind}> of link {ln!r} of {str(src)!r}"
+                _scale_origin(item, sl, what)
+                _scale_geometry(item, sl, urdf_dir, what)
         per_link[ln] = entry
-    for joint in robot.joints:
-        joint.origin = _scale_origin(joint.origin, factors["length"].get(joint.parent, 1.0))
+    for name, (elem, _, parent, _) in tree.joints.items():
+        _scale_origin(elem, factors["length"].get(parent, 1.0), f"joint {name!r} of {str(src)!r}")
     return per_link
 
 
-def _scale_inertial(link, sl: float, sm: float, rot: float, shift, static: bool, src: Path) -> dict:
-    inertial = link.inertial
-    m0 = float(inertial.mass) if inertial.mass is not None else 0.0
-    if inertial.inertia is not None and not static:
-        problem = _inertia_problem(m0, inertial.inertia, triangle_tol=TRIANGLE_TOL)
+def _scale_inertial(link: _Link, sl: float, sm: float, rot: float, shift, static: bool, src: Path) -> dict:
+    m0 = link.mass
+    if not static:
+        problem = _inertia_problem(m0, link.inertia, triangle_tol=TRIANGLE_TOL)
         if problem is not None:
             raise ParameterError(f"link {link.name!r} is not physical in the nominal URDF {str(src)!r}: {problem}")
-    origin = np.eye(4) if inertial.origin is None else np.array(inertial.origin, dtype=float)
-    origin[:3, 3] = sl * origin[:3, 3] + shift
-    inertial.origin = origin
-    if inertial.mass is not None:
-        inertial.mass = m0 * sm
-    if inertial.inertia is not None:
-        inertial.inertia = np.asarray(inertial.inertia, dtype=float) * rot
+    link.com = sl * link.com + shift
+    link.mass = m0 * sm
+    link.inertia = link.inertia * rot
+    link.write_inertial()
     return {
         "mass_nominal": m0,
-        "mass": float(inertial.mass or 0.0),
+        "mass": float(link.mass),
         "com_shift": [float(x) for x in shift],
-        "com": [float(x) for x in origin[:3, 3]],
+        "com": [float(x) for x in link.com],
     }
 
 
-def _add_payload(robot, m_pay, r_pay, p_com, payload_frame, frame_link, links, joints) -> dict:
+def _add_payload(tree: _Tree, m_pay, r_pay, p_com, payload_frame, frame_link) -> dict:
     """Append the payload sphere as a new link on a new fixed joint; its record."""
-    ydp = _yourdfpy()
-    taken = set(links) | set(joints)
+    from lxml import etree
+
+    taken = set(tree.link_names) | set(tree.joints)
     pl_name = _unique("hybridctl_payload", taken)
     pj_name = _unique("hybridctl_payload_joint", taken | {pl_name})
     i_pay = 0.4 * m_pay * r_pay**2
-    origin = np.eye(4)
-    origin[:3, 3] = p_com
-    visuals = []
+    link = etree.SubElement(tree.root, "link", name=pl_name)
+    inertial = etree.SubElement(link, "inertial")
+    etree.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
+    etree.SubElement(inertial, "mass", value=repr(float(m_pay)))
+    zero = repr(0.0)
+    etree.SubElement(inertial, "inertia", ixx=repr(i_pay), ixy=zero, ixz=zero, iyy=repr(i_pay), iyz=zero,
+                     izz=repr(i_pay))
     if r_pay > 0:
-        visuals.append(ydp.Visual(name=f"{pl_name}_visual", geometry=ydp.Geometry(sphere=ydp.Sphere(r_pay))))
-    robot.links.append(
-        ydp.Link(
-            name=pl_name,
-            inertial=ydp.Inertial(origin=np.eye(4), mass=m_pay, inertia=i_pay * np.eye(3)),
-            visuals=visuals,
-        )
-    )
-    robot.joints.append(ydp.Joint(name=pj_name, type="fixed", parent=frame_link, child=pl_name, origin=origin))
+        visual = etree.SubElement(link, "visual", name=f"{pl_name}_visual")
+        etree.SubElement(etree.SubElement(visual, "geometry"), "sphere", radius=repr(float(r_pay)))
+    joint = etree.SubElement(tree.root, "joint", name=pj_name, type="fixed")
+    etree.SubElement(joint, "parent", link=frame_link)
+    etree.SubElement(joint, "child", link=pl_name)
+    etree.SubElement(joint, "origin", xyz=_text(p_com), rpy="0 0 0")
+    for elem in (link, joint):
+        etree.indent(elem, space="  ", level=1)
+        elem.tail = "\n"
+    tree.links.append(_Link(link, tree.path))
+    tree.joints[pj_name] = (joint, "fixed", frame_link, pl_name)
     return {
         "mass": m_pay,
         "frame": payload_frame,
@@ -865,15 +893,12 @@ def _add_payload(robot, m_pay, r_pay, p_com, payload_frame, frame_link, links, j
     }
 
 
-def _validate_result(robot, per_link: dict, static: set[str]) -> None:
+def _validate_result(tree: _Tree, per_link: dict, static: set[str]) -> None:
     """Every moving link of the perturbed robot must be physical (:func:`inertia_is_physical`)."""
-    for link in robot.links:
-        inertial = link.inertial
-        if inertial is None or link.name in static:
+    for link in tree.links:
+        if link.inertial is None or link.name in static:
             continue
-        mass = 0.0 if inertial.mass is None else inertial.mass
-        inertia = np.zeros((3, 3)) if inertial.inertia is None else inertial.inertia
-        problem = _inertia_problem(mass, inertia, triangle_tol=TRIANGLE_TOL)
+        problem = _inertia_problem(link.mass, link.inertia, triangle_tol=TRIANGLE_TOL)
         if problem is not None:
             e = per_link.get(link.name, {})
             raise ParameterError(
@@ -905,25 +930,4 @@ def _record(nominal, src: Path, src_bytes: bytes, inputs: dict, seed_used, per_l
     return record
 
 
-def _write_urdf(robot, path: Path, src: Path, digest: str) -> bytes:
-    """Serialise ``robot`` to ``path`` atomically, with a comment saying where it came from; the bytes written."""
-    from lxml import etree
-
-    writer = _writer_class()(
-        robot=robot,
-        build_scene_graph=False,
-        load_meshes=False,
-        filename_handler=_yourdfpy().filename_handler_null,
-    )
-    xml = etree.tostring(writer.write_xml(), xml_declaration=True, pretty_print=True, encoding="utf-8")
-    comment = f"<!-- written by hybridctl.perturb from {src.name} (perturbation {digest}) -->\n"
-    head, _, body = xml.partition(b"\n")
-    data = head + b"\n" + comment.encode() + body
-    _write_atomic(path, data)
-    return data
-
-
-_PERTURB_DEFAULTS = {k: v for k, v in inspect.signature(perturb).parameters.items()
-                     if k not in ("nominal", "unknown", "load_geometry")}
-
-__all__ = ["perturb", "is_cached", "inertia_is_physical", "cache_dir", "INERTIA_TOL"]
+__all__ = ["perturb", "inertia_is_physical", "cache_dir", "INERTIA_TOL"]

@@ -577,8 +577,9 @@ def test_a_modified_nominal_is_refused_after_a_reuse_too():
         perturb(nominal, mass_scale=2.0)
 
 
-def test_a_reuse_needs_no_urdf_parser(tmp_path):
-    """Built from the index, a perturbation imports neither yourdfpy nor trimesh (1–2 s per process)."""
+def test_a_perturbation_needs_no_urdf_library(tmp_path):
+    """Written afresh or built from the index, a perturbation imports neither yourdfpy nor trimesh (which took
+    0.6–1 s per process when perturb wrote through yourdfpy): it edits the nominal's lxml tree."""
     import subprocess
     import sys
 
@@ -590,18 +591,5 @@ def test_a_reuse_needs_no_urdf_parser(tmp_path):
     env = {**__import__("os").environ, "HYBRIDCTL_CACHE": str(tmp_path / "cache")}
     run = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
            for _ in range(2)]
-    assert run[0].stdout.split() == ["True", "True"] and run[1].stdout.split() == ["False", "False"]
-
-
-def test_is_cached_says_whether_perturb_would_reuse(two_link, tmp_path):
-    """is_cached(nominal, **kw) is True exactly when perturb(nominal, **kw) is built from the index."""
-    from hybridctl.perturb import is_cached
-
-    kw = dict(mass_spread=0.2, com_spread=0.01, seed=5)
-    assert not is_cached(two_link, **kw)
-    perturb(two_link, load_geometry=False, **kw)
-    assert is_cached(two_link, **kw) and is_cached(two_link, load_geometry=False, **kw)
-    assert not is_cached(two_link, **{**kw, "seed": 6})  # another draw
-    assert not is_cached(two_link, mass_spread=0.2)  # unseeded: never reused
-    assert not is_cached(two_link, out_dir=tmp_path / "mine", **kw)  # the caller's folder: never reused
-    assert not is_cached(two_link, bogus=1, **kw)  # perturb would refuse it
+    assert run[0].stdout.split() == run[1].stdout.split() == ["False", "False"]
+    assert len(list((tmp_path / "cache").glob("*.urdf"))) == 1  # written by the first, reused by the second

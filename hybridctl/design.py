@@ -84,7 +84,8 @@ Selection rule (``objective=``)
     exact model), and solves (17) in P coordinates: when C ⪰ 0 (true whenever
     γ⁻²I − 2R⁻¹ + ζ²R⁻¹E_bᵀE_bR⁻¹ ⪰ 0) the Schur complement
     ``[[P A0 + A0ᵀ P + Q̄ + t I, P C_h], [C_hᵀ P, −I]] ⪯ 0`` (C = C_h C_hᵀ) is an LMI in P. Stage 1
-    maximises t (t* > 0 iff strictly feasible with that surface); stage 2 returns the analytic
+    maximises t (t* > 0 iff strictly feasible with that surface), posed to Clarabel directly in the
+    coordinates of the subspace (SCS through cvxpy), so this default never imports cvxpy; stage 2 returns the analytic
     centre of the set with margin ≥ θ t*, which is unique: damped Newton in numpy
     (:func:`_newton_centre`) on the subspace ``P_ve = P_vv Λ``, from stage 1's maximiser, so that it
     is solver-independent like ``"margin"``'s (cvxpy's log-det cone left P ~1e-4 off the centre, in
@@ -746,14 +747,25 @@ def default_surface(Kp: np.ndarray, Kv: np.ndarray) -> np.ndarray:
     return np.diag(slow)
 
 
+def _svec(M: np.ndarray) -> np.ndarray:
+    """The upper triangle of a symmetric M (or of each of a stack), column by column, off-diagonal entries
+    × √2: Clarabel's ``PSDTriangleConeT`` vectorisation (an inner product preserving map)."""
+    n = M.shape[-1]
+    j, i = np.nonzero(np.tril(np.ones((n, n))))  # column j, row i ≤ j, in column order
+    w = np.where(i == j, 1.0, math.sqrt(2.0))
+    return M[..., i, j] * w
+
+
 class _SurfaceLMI:
-    """The P-coordinate LMI of ``"surface"`` for one structure: stage 1 (max t, cvxpy) and stage 2 (the analytic
-    centre, damped Newton in numpy on the surface's subspace of P, from stage 1's P)."""
+    """The P-coordinate LMI of ``"surface"`` for one structure: stage 1 (max t) and stage 2 (the analytic
+    centre, damped Newton in numpy on the surface's subspace of P, from stage 1's P).
+
+    Stage 1 with Clarabel is posed to Clarabel directly in the coordinates y of the subspace (standard conic
+    form, two PSD cones); with SCS it goes through cvxpy. The problem is the same; going direct spares
+    cvxpy's import (0.6–1 s per process), which the hybrid's default design would otherwise pay.
+    """
 
     def __init__(self, s: _Structure, g: float, Lam: np.ndarray):
-        import cvxpy as cp
-
-        n, m = s.n, 2 * s.n
         C = s.C(g)
         w, V = np.linalg.eigh(C)
         if w.min() < -1e-9 * max(1.0, abs(w).max()):
@@ -762,18 +774,8 @@ class _SurfaceLMI:
                 f"(its smallest eigenvalue is {w.min():.4g}); use objective='margin' or a smaller gamma")
         keep = w > 1e-12 * max(1.0, w.max())
         self.Ch = V[:, keep] * np.sqrt(w[keep])  # C = Ch Chᵀ
-        self.s, self.m, self.Qb, self.C, self.Lam = s, m, s.Qbar(), C, np.asarray(Lam, dtype=float)
-        self.P = cp.Variable((m, m), symmetric=True)
-        self.cons = [self.P[n:, :n] == self.P[n:, n:] @ Lam, self.P >> 0]
+        self.s, self.m, self.Qb, self.C, self.Lam = s, 2 * s.n, s.Qbar(), C, np.asarray(Lam, dtype=float)
         self.P1 = None
-
-    def block(self, tv):
-        """[[P A0 + A0ᵀ P + Q̄ + t I, P C_h], [C_hᵀ P, −I]] as a symmetric cvxpy expression."""
-        import cvxpy as cp
-
-        P, A0, Ch = self.P, self.s.A0, self.Ch
-        top = P @ A0 + A0.T @ P + self.Qb + tv * np.eye(self.m)
-        return _sym(cp.bmat([[top, P @ Ch], [Ch.T @ P, -np.eye(Ch.shape[1])]]))
 
     def surface_P(self, Pee: np.ndarray, Pvv: np.ndarray) -> np.ndarray:
         """The P of the surface's subspace with blocks P_ee and P_vv: [[P_ee, Λᵀ P_vv], [P_vv Λ, P_vv]]."""
@@ -787,17 +789,61 @@ class _SurfaceLMI:
         return np.array([self.surface_P(E, z) for E in sb] + [self.surface_P(z, E) for E in sb])
 
     def max_margin(self, solver: str) -> tuple[str, float | None]:
-        """Stage 1: (status, t*) of max t s.t. block(t) ⪯ 0 and the surface constraint; keeps the maximiser,
-        projected onto the subspace (the solver meets the equality to its tolerance), as stage 2's start."""
+        """Stage 1: (status, t*) of max t s.t. [[P A0 + A0ᵀ P + Q̄ + t I, P C_h], [C_hᵀ P, −I]] ⪯ 0, P ⪰ 0, on the
+        surface's subspace; keeps the maximiser P (on the subspace) as stage 2's start."""
+        status, t, P = self._clarabel() if solver == "CLARABEL" else self._cvxpy(solver)
+        if status not in _OK or t is None or P is None:
+            return status, None
+        n, P = self.s.n, 0.5 * (P + P.T)
+        self.P1 = self.surface_P(P[:n, :n], P[n:, n:])  # on the subspace exactly
+        return status, t
+
+    def _clarabel(self):
+        """Stage 1 in Clarabel's standard form: x = (y, t), minimise −t s.t. svec(F0 − Σ x_k F_k) ∈ PSD (the
+        negated LMI block) and svec(Σ y_k B_k) ∈ PSD (P ⪰ 0), with the subspace basis B_k."""
+        import clarabel
+        import scipy.sparse as sps
+
+        B, A0, Ch, m = self.basis(), self.s.A0, self.Ch, self.m
+        r, K = Ch.shape[1], len(B)
+        F = np.zeros((K + 1, m + r, m + r))
+        F[:K, :m, :m] = B @ A0 + A0.T @ B
+        F[:K, :m, m:] = B @ Ch
+        F[:K, m:, :m] = np.swapaxes(F[:K, :m, m:], 1, 2)
+        F[K, :m, :m] = np.eye(m)
+        F0 = np.zeros((m + r, m + r))
+        F0[:m, :m], F0[m:, m:] = -self.Qb, np.eye(r)
+        G = np.vstack([_svec(F).T, np.hstack([-_svec(B).T, np.zeros((m * (m + 1) // 2, 1))])])
+        h = np.concatenate([_svec(F0), np.zeros(m * (m + 1) // 2)])
+        q = np.zeros(K + 1)
+        q[K] = -1.0
+        settings = clarabel.DefaultSettings()
+        settings.verbose = False
+        try:
+            sol = clarabel.DefaultSolver(sps.csc_matrix((K + 1, K + 1)), q, sps.csc_matrix(G), h,
+                                         [clarabel.PSDTriangleConeT(m + r), clarabel.PSDTriangleConeT(m)],
+                                         settings).solve()
+        except Exception as exc:  # noqa: BLE001 - Clarabel raises assorted errors (bad data, panics)
+            raise SolverError(f"CLARABEL failed on the LMI of (17): {type(exc).__name__}: {exc}") from exc
+        status = _CLARABEL_STATUS.get(str(sol.status), str(sol.status))
+        if status not in _OK:
+            return status, None, None
+        x = np.asarray(sol.x, dtype=float)
+        return status, float(x[K]), np.einsum("k,kij->ij", x[:K], B)
+
+    def _cvxpy(self, solver: str):
+        """Stage 1 through cvxpy (for SCS)."""
         import cvxpy as cp
 
-        t = cp.Variable()
-        status = _solve(cp.Problem(cp.Maximize(t), [self.block(t) << 0, *self.cons]), solver)
-        if status not in _OK or t.value is None or self.P.value is None:
-            return status, None
-        n, P = self.s.n, 0.5 * (self.P.value + self.P.value.T)
-        self.P1 = self.surface_P(P[:n, :n], P[n:, n:])
-        return status, float(t.value)
+        n, m, A0, Ch = self.s.n, self.m, self.s.A0, self.Ch
+        P, t = cp.Variable((m, m), symmetric=True), cp.Variable()
+        top = P @ A0 + A0.T @ P + self.Qb + t * np.eye(m)
+        block = _sym(cp.bmat([[top, P @ Ch], [Ch.T @ P, -np.eye(Ch.shape[1])]]))
+        cons = [block << 0, P[n:, :n] == P[n:, n:] @ self.Lam, P >> 0]
+        status = _solve(cp.Problem(cp.Maximize(t), cons), solver)
+        if status not in _OK or t.value is None or P.value is None:
+            return status, None, None
+        return status, float(t.value), np.asarray(P.value, dtype=float)
 
     def centre(self, tau: float) -> tuple[np.ndarray, int]:
         """Stage 2: (P, Newton steps) minimising −log det(−τI − 𝓛(P)) − log det P on the surface's subspace
@@ -806,6 +852,12 @@ class _SurfaceLMI:
         if self.P1 is None:
             raise SolverError("analytic centre: stage 1 gave no start point")
         return _newton_centre(self.s.A0.T, self.Qb, self.C, self.basis(), tau, self.P1)
+
+
+#: Clarabel's statuses in cvxpy's words (what :data:`_OK` and the messages use).
+_CLARABEL_STATUS = {"Solved": "optimal", "AlmostSolved": "optimal_inaccurate", "PrimalInfeasible": "infeasible",
+                    "DualInfeasible": "unbounded", "AlmostPrimalInfeasible": "infeasible_inaccurate",
+                    "AlmostDualInfeasible": "unbounded_inaccurate"}
 
 
 def _solve_surface(s: _Structure, g: float, Lam: np.ndarray, theta: float, solver: str):

@@ -588,6 +588,45 @@ def test_surface_design_is_the_analytic_centre(n):
     assert phi(d.P) <= phi(0.5 * (P.value + P.value.T)) + 1e-9
 
 
+@pytest.mark.parametrize("n", [2, 7])
+def test_surface_largest_margin_matches_cvxpy(n):
+    """Stage 1 of 'surface', posed to Clarabel directly (no cvxpy), finds the t* that cvxpy's own formulation of
+    max t s.t. [[P A0 + A0ᵀ P + Q̄ + t I, P C_h], [C_hᵀ P, −I]] ⪯ 0, P_ve = P_vv Λ, P ⪰ 0 finds."""
+    import cvxpy as cp
+
+    from hybridctl.design import design_hinf, lmi_lhs
+
+    kw = _surface_case(n)
+    d = design_hinf(n=n, objective="surface", solver="CLARABEL", **kw)
+    m, lam = 2 * n, (50 - np.sqrt(2100)) / 2 * np.eye(n)
+    A0 = np.block([[np.zeros((n, n)), np.eye(n)], [-100 * np.eye(n), -50 * np.eye(n)]])
+    Qbar = lmi_lhs(np.zeros((m, m)), **kw)
+    C = lmi_lhs(np.eye(m), **kw) - Qbar - A0 - A0.T
+    w, V = np.linalg.eigh(0.5 * (C + C.T))
+    Ch = V[:, w > 1e-9] * np.sqrt(w[w > 1e-9])
+    P, t = cp.Variable((m, m), symmetric=True), cp.Variable()
+    M = cp.bmat([[P @ A0 + A0.T @ P + Qbar + t * np.eye(m), P @ Ch], [Ch.T @ P, -np.eye(Ch.shape[1])]])
+    cp.Problem(cp.Maximize(t), [0.5 * (M + M.T) << 0, P[n:, :n] == P[n:, n:] @ lam, P >> 0]).solve(solver="CLARABEL")
+    assert d.max_margin == pytest.approx(t.value, rel=1e-6)
+    assert -np.linalg.eigvalsh(lmi_lhs(P.value, **kw)).max() == pytest.approx(t.value, rel=1e-5)  # t* is the margin
+
+
+def test_the_default_hybrid_design_imports_no_cvxpy(tmp_path):
+    """Designing the hybrid's default ('surface') P for Panda neither imports cvxpy nor scipy.stats (which cvxpy
+    pulls in: 0.6–1 s per process)."""
+    import os
+    import subprocess
+    import sys
+
+    code = ("import sys, warnings, hybridctl as hc\n"
+            "warnings.simplefilter('ignore')\n"
+            "c = hc.presets['panda'].experiment(T=0.01).controller('hybrid')\n"
+            "print(c.design.solver, 'cvxpy' in sys.modules, 'scipy.stats' in sys.modules)\n")
+    env = {**os.environ, "HYBRIDCTL_DESIGN_CACHE": "off", "HYBRIDCTL_CACHE": str(tmp_path)}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == ["CLARABEL", "False", "False"]
+
+
 def test_surface_design_is_solver_independent():
     """Clarabel and SCS give the same 'surface' P (stage 1's t* to solver tolerance, then the same Newton
     centre), both verified; before its centre was solved by Newton, the two differed at the 1e-4 level."""

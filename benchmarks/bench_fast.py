@@ -10,8 +10,8 @@ Run by hand (not a test):  python benchmarks/bench_fast.py [--repeats 3] [--swee
     states — for UR5 and Panda (target ≤ 3);
 (c) with ``--sweep``: ``hybridctl sweep`` of 64 Panda plants × (ctc, hybrid) × 2 s on 2 workers, wall
     time including start-up, against the floor of (b) spread over the cores (target ≤ 4; the floor from a
-    2 s CTC run, best of 7), ``--repeats`` times cold (empty caches: the H∞ design solved, every perturbed
-    URDF parsed and written), each followed by a warm one (the same caches:
+    2 s CTC run, best of 7, measured again just before each sweep), ``--repeats`` times cold (empty caches:
+    the H∞ design solved, every perturbed URDF written), each followed by a warm one (the same caches:
     :mod:`hybridctl.design_cache`, the perturbation index of :func:`hybridctl.perturb`); the workers are
     forked from the campaign's process while it designs (:mod:`hybridctl._worker`), or come from the
     preloaded forkserver (``--start-method forkserver``), or are spawned (``--start-method spawn``);
@@ -139,6 +139,7 @@ def ratio_c(samples: int = 64, T: float = 2.0, workers: int = 2, caches: str | N
         env["HYBRIDCTL_START_METHOD"] = start_method
     if caches is not None:
         env.update(HYBRIDCTL_CACHE=os.path.join(caches, "urdf"), HYBRIDCTL_DESIGN_CACHE=os.path.join(caches, "designs"))
+    per_step = sweep_floor_per_step(T)  # first: then the sweep's CPU is measured against it (no overlap)
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "hybridctl.cli", "sweep", "--robot", "panda", "--samples", str(samples),
                "--duration", str(T), "--workers", str(workers), "--out", os.path.join(tmp, "c")]
@@ -146,21 +147,23 @@ def ratio_c(samples: int = 64, T: float = 2.0, workers: int = 2, caches: str | N
         subprocess.run(cmd, check=True, stdout=subprocess.DEVNULL, env=env,
                        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         wall = time.perf_counter() - t0
-    floor = samples * 2 * round(T / 1e-3) * sweep_floor_per_step(T) / workers
+    floor = samples * 2 * round(T / 1e-3) * per_step / workers
     return wall, floor, wall / floor
 
 
-_FLOOR: dict = {}
+_FLOOR_RUN: dict = {}
 
 
 def sweep_floor_per_step(T: float) -> float:
     """The floor of one Panda sample-step [s]: the bare calls on a T-second CTC run's states, the best of 7
-    passes (measured once per run of this script: a short, noisy measurement made the ratio swing ±30 %)."""
-    if T not in _FLOOR:
+    passes (a short, noisy measurement made the ratio swing ±30 %). The run is made once; the floor is measured
+    again for each sweep, just before it, so that the ratio compares the two at the same speed of the shared
+    machine (which drifts by ±20 % over minutes)."""
+    if T not in _FLOOR_RUN:
         exp = hc.presets["panda"].experiment(T=T)
-        r = exp.run(exp.controller("ctc"), progress=False)
-        _FLOOR[T] = floor_of(r, exp.make_plant().model, repeat=7) / len(r.tau)
-    return _FLOOR[T]
+        _FLOOR_RUN[T] = (exp.run(exp.controller("ctc"), progress=False), exp.make_plant().model)
+    r, model = _FLOOR_RUN[T]
+    return floor_of(r, model, repeat=7) / len(r.tau)
 
 
 def ratio_d(n: int = 16, T: float = 1.0) -> tuple[float, float, float]:
@@ -239,6 +242,12 @@ def main():
     if rows["c"]:
         print(_row("(c) sweep panda 64×(ctc,hybrid)×2 s cold", rows["c"], "s", "≤ 4"))
         print(_row("(c) the same, warm caches", rows["cw"], "s", "≤ 4"))
+        # the most conservative reading: every sweep against the fastest floor measured in this run
+        fastest = min(v[1] for v in rows["c"] + rows["cw"])
+        for label, key in (("cold", "c"), ("warm", "cw")):
+            r = [v[0] / fastest for v in rows[key]]
+            print(f"(c) {label} against the run's fastest floor ({fastest:.3f} s): ratio {statistics.median(r):6.2f} "
+                  f"(spread {min(r):.2f}–{max(r):.2f})")
     if rows["d"]:
         print(_row("(d) panda batch of 16 (µs/sample-step)", rows["d"], "µs", "×single"))
 

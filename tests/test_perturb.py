@@ -308,6 +308,36 @@ def test_joint_elements_survive(tmp_path):
     np.testing.assert_array_equal(actual.model.friction, nominal.model.friction)
 
 
+def test_everything_not_perturbed_is_kept_as_written(tmp_path):
+    """The written URDF is the nominal's tree with only the perturbed numbers changed: <gazebo>, <transmission>,
+    materials, comments and every rotation (rpy) stay as written, and each number written reads back exactly."""
+    extra = ('  <!-- a comment of the nominal -->\n'
+             '  <gazebo reference="link1"><material>Gazebo/Orange</material></gazebo>\n'
+             '  <transmission name="t1"><type>transmission_interface/SimpleTransmission</type>'
+             '<joint name="joint1"><hardwareInterface>EffortJointInterface</hardwareInterface></joint>'
+             '<actuator name="m1"><mechanicalReduction>50</mechanicalReduction></actuator></transmission>\n'
+             '</robot>')
+    src = tmp_path / "extra.urdf"
+    src.write_text(TWO_LINK.read_text().replace("</robot>", extra))
+    nominal = load_model(str(src), load_geometry=False)
+    actual = perturb(nominal, mass_scale=1.7, length_scale=1.3, out_dir=tmp_path / "out")
+    text = actual.urdf_path.read_text()
+    for piece in ("<!-- a comment of the nominal -->", '<gazebo reference="link1"><material>Gazebo/Orange</material>',
+                  "<mechanicalReduction>50</mechanicalReduction>", '<color rgba="0.95 0.5 0.1 1"/>',
+                  'rpy="0 1.5707963267948966 0"'):
+        assert piece in text, piece
+    root = etree.parse(str(actual.urdf_path)).getroot()
+    link1 = root.find("link[@name='link1']")
+    assert float(link1.find("inertial/mass").get("value")) == 4 * 1.7  # read back exactly
+    assert [float(x) for x in link1.find("inertial/origin").get("xyz").split()] == [1.3, 0.0, 0.0]
+    assert float(link1.find("visual/geometry/cylinder").get("length")) == 1.3
+    assert root.find("joint[@name='joint2']/origin").get("rpy") == "0 0 0"
+    # the nominal's own tree (parsed once per process) is not changed by a perturbation
+    again = perturb(nominal, mass_scale=1.0, out_dir=tmp_path / "unit")
+    assert float(etree.parse(str(again.urdf_path)).getroot().find("link[@name='link1']/inertial/mass")
+                 .get("value")) == 4.0
+
+
 def test_file_naming_and_cache(two_link, tmp_path):
     """Default folder $HYBRIDCTL_CACHE; file <name>-<12 hex>.urdf; the same perturbation, the same file."""
     assert cache_dir() == tmp_path / "cache"

@@ -790,13 +790,23 @@ class _SurfaceLMI:
 
     def max_margin(self, solver: str) -> tuple[str, float | None]:
         """Stage 1: (status, t*) of max t s.t. [[P A0 + A0ᵀ P + Q̄ + t I, P C_h], [C_hᵀ P, −I]] ⪯ 0, P ⪰ 0, on the
-        surface's subspace; keeps the maximiser P (on the subspace) as stage 2's start."""
+        surface's subspace; keeps the maximiser P (on the subspace) as stage 2's start.
+
+        The solver's t is not trusted: the margin of its P, −λ_max(𝓛(P)) recomputed in numpy, is the t returned
+        when it is smaller (an inaccurate solve, e.g. SCS's, can report a t its P does not have), so stage 2's
+        start is strictly inside for any θ < 1. A solve whose P has no positive margin where the solver claims
+        one is a failure (status says why), never an infeasibility."""
         status, t, P = self._clarabel() if solver == "CLARABEL" else self._cvxpy(solver)
         if status not in _OK or t is None or P is None:
             return status, None
         n, P = self.s.n, 0.5 * (P + P.T)
-        self.P1 = self.surface_P(P[:n, :n], P[n:, n:])  # on the subspace exactly
-        return status, t
+        P1 = self.surface_P(P[:n, :n], P[n:, n:])  # on the subspace exactly
+        L = P1 @ self.s.A0 + self.s.A0.T @ P1 + self.Qb + P1 @ self.C @ P1
+        t_p = float(-np.linalg.eigvalsh(0.5 * (L + L.T)).max())
+        if t > 0 and (t_p <= 0 or np.linalg.eigvalsh(P1).min() <= 0):
+            return f"{status}, but its P has margin {t_p:.3g} (claimed t = {t:.3g})", None
+        self.P1 = P1
+        return status, min(t, t_p)
 
     def _clarabel(self):
         """Stage 1 in Clarabel's standard form: x = (y, t), minimise −t s.t. svec(F0 − Σ x_k F_k) ∈ PSD (the
@@ -1327,6 +1337,12 @@ def _result(req: _Request, P, residual, status, solver_name, t_max) -> HinfDesig
     )
 
 
+def _describe_surface(Lam: np.ndarray) -> list:
+    """Λ for a message: its diagonal when it is diagonal, else the whole matrix (rounded)."""
+    Lam = np.asarray(Lam, dtype=float)
+    return (np.diag(Lam) if np.array_equal(Lam, np.diag(np.diag(Lam))) else Lam).round(4).tolist()
+
+
 def _design_surface(req: _Request) -> HinfDesign:
     """objective='surface': P-coordinate LMI with P_ve = P_vv Λ, analytic centre (module docstring)."""
     s, gamma = req.s, req.gamma
@@ -1344,7 +1360,7 @@ def _design_surface(req: _Request) -> HinfDesign:
             continue
         if t is not None and t <= 0:
             raise InfeasibleDesign(_infeasible_message(
-                s, gamma, f"with the sliding surface fixed to ė = −Λe, Λ = {np.diag(Lam).round(4).tolist()}, "
+                s, gamma, f"with the sliding surface fixed to ė = −Λe, Λ = {_describe_surface(Lam)}, "
                 f"the largest margin is t* = {t:.3g} ≤ 0 (objective='margin' leaves the surface free)"))
         if P is None:
             failures.append(f"{name}: status {status!r}")

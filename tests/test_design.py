@@ -611,6 +611,39 @@ def test_surface_largest_margin_matches_cvxpy(n):
     assert -np.linalg.eigvalsh(lmi_lhs(P.value, **kw)).max() == pytest.approx(t.value, rel=1e-5)  # t* is the margin
 
 
+def test_surface_stage1_margin_is_certified_in_numpy():
+    """An inaccurate stage 1 cannot overstate t*: on this structure SCS reports t = 309 (optimal_inaccurate) where
+    the largest margin is 188.6 (Clarabel, and cvxpy's own formulation); the t kept is the margin of SCS's P,
+    recomputed in numpy, so stage 2 starts strictly inside even with θ = 0.6 and the design is verified."""
+    from hybridctl.design import design_hinf
+
+    rng = np.random.default_rng(0)
+    n = 2
+    D = np.vstack([np.zeros((n, n)), np.eye(n)]) * (1 + 0.2 * rng.random())
+    kw = dict(Kp=100 * (1 + 0.3 * rng.random(n)), Kv=50 * (1 + 0.3 * rng.random(n)), Q=20, R=10, D=D,
+              Ea=0.1 * np.hstack([100 * np.eye(n), 50 * np.eye(n)]), Eb=0.1 * np.eye(n), gamma=0.4)
+    best = design_hinf(n=n, objective="surface", solver="CLARABEL", **kw).max_margin
+    for theta in (0.5, 0.6):
+        d = design_hinf(n=n, objective="surface", solver="scs", margin_fraction=theta, **kw)
+        assert 0 < d.max_margin <= best * (1 + 1e-6)
+        assert d.residual <= 0 and np.linalg.eigvalsh(d.P).min() > 0
+
+
+def test_surface_with_a_coupled_sliding_matrix():
+    """A non-diagonal Λ (joints coupled on the surface) gives P_vv⁻¹ P_ve = Λ exactly, a verified P, and an
+    InfeasibleDesign message quoting the whole Λ."""
+    from hybridctl.design import design_hinf
+
+    kw = _surface_case(2)
+    Lam = np.array([[2.0, 0.3], [0.1, 2.5]])
+    d = design_hinf(n=2, objective="surface", surface=Lam, **kw)
+    S = d.P[2:]
+    np.testing.assert_allclose(np.linalg.solve(S[:, 2:], S[:, :2]), Lam, rtol=1e-9, atol=1e-12)
+    assert d.residual <= 0 and np.linalg.eigvalsh(d.P).min() > 0
+    with pytest.raises(InfeasibleDesign, match=r"Λ = \[\[-2.0, -0.3\], \[-0.1, -2.5\]\]"):
+        design_hinf(n=2, objective="surface", surface=-Lam, **kw)  # an unstable surface: t* ≤ 0
+
+
 def test_the_default_hybrid_design_imports_no_cvxpy(tmp_path):
     """Designing the hybrid's default ('surface') P for Panda neither imports cvxpy nor scipy.stats (which cvxpy
     pulls in: 0.6–1 s per process)."""

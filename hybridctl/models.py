@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import collections
 import dataclasses
+import re
 import warnings
 from collections.abc import Sequence
 from pathlib import Path
@@ -309,6 +310,25 @@ def _float(text) -> float:
         return float("nan")
 
 
+#: A number as Pinocchio's URDF parser (urdfdom) reads it: leading blanks, a plain decimal, no trailing characters.
+#: Python's float() also takes "1_0", "0.1 " or other digits, which urdfdom refuses (it then drops the element).
+_URDF_NUMBER = re.compile(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
+_NON_FINITE = {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "+infinity", "-infinity"}
+
+
+def unreadable_number(text) -> bool:
+    """True when ``text`` is a number to Python but not to urdfdom (``"0.1 "``, ``"1_0"``, ...): urdfdom then drops
+    the element it is in, while code reading the file with ``float`` would see a value. A non-number, or
+    nan / inf (both dropped by urdfdom and non-finite to Python, so caught as such), is not "unreadable" here."""
+    if text is None or _URDF_NUMBER.fullmatch(text) or text.strip().lower() in _NON_FINITE:
+        return False
+    try:
+        float(text)
+    except ValueError:
+        return False
+    return True
+
+
 def _inertial_values(inertial) -> tuple[float, np.ndarray] | None:
     """(mass, 3×3 inertia) of an <inertial> element, NaN where unreadable; None if incomplete.
 
@@ -319,8 +339,21 @@ def _inertial_values(inertial) -> tuple[float, np.ndarray] | None:
         return None
     if any(k not in inertia.attrib for k in _INERTIA_KEYS):
         return None
+    if any(unreadable_number(t) for t in (mass.get("value"), *(inertia.get(k) for k in _INERTIA_KEYS))):
+        return None  # urdfdom drops the whole <inertial>, as for a missing attribute
     ixx, ixy, ixz, iyy, iyz, izz = (_float(inertia.get(k, "nan")) for k in _INERTIA_KEYS)
     return _float(mass.get("value")), np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
+
+
+def _partial_read(inertial) -> str:
+    """What Pinocchio's URDF parser (urdfdom) makes of an incomplete <inertial>, checked against it: it reads the
+    origin, then the mass, then the inertia, and keeps what it read before the first part it cannot read."""
+    mass = inertial.find("mass")
+    if mass is None or mass.get("value") is None or unreadable_number(mass.get("value")):
+        return ("its <mass value> is missing or not a number Pinocchio's URDF parser reads (such as '4 ' or "
+                "'1_0'), so the link is loaded massless")
+    return ("an <inertia> attribute is missing or not a number Pinocchio's URDF parser reads (such as '0.1 ' or "
+            "'1_0'), so the link is loaded as a point mass: its mass at its centre of mass, no rotational inertia")
 
 
 def triangle_violation(inertia) -> float:
@@ -370,12 +403,8 @@ def _check_links(facts: _UrdfFacts, where: str, warn: bool) -> None:
         values = _inertial_values(inertial)
         if values is None:
             if warn:
-                warnings.warn(
-                    f"link {name!r} of {where} has an incomplete <inertial> (a <mass value> or <inertia> "
-                    "attribute missing); Pinocchio ignores it, so the link is loaded massless",
-                    ModelWarning,
-                    stacklevel=4,
-                )
+                warnings.warn(f"link {name!r} of {where} has an incomplete <inertial>: {_partial_read(inertial)}",
+                              ModelWarning, stacklevel=4)
             continue
         excess = triangle_violation(values[1])
         if excess > TRIANGLE_TOL:

@@ -79,7 +79,14 @@ from .errors import (
     ParameterError,
     URDFError,
 )
-from .models import TRIANGLE_TOL, RobotModel, as_robot_model, build_from_urdf, check_same_joints
+from .models import (
+    TRIANGLE_TOL,
+    RobotModel,
+    as_robot_model,
+    build_from_urdf,
+    check_same_joints,
+    unreadable_number,
+)
 
 #: Bumped whenever the writer changes what it writes, so cached files from an older version are not reused.
 _FORMAT = "hybridctl.perturb/2"
@@ -230,27 +237,38 @@ def _text(values) -> str:
     return " ".join(repr(float(v)) for v in np.atleast_1d(values))
 
 
+def _inertial_defect(inertial) -> str | None:
+    """Why Pinocchio's parser (urdfdom) drops this ``<inertial>`` (a part missing, or a value it does not read as a
+    number, such as ``"0.1 "`` or ``"1_0"``, which Python's ``float`` would take), or None."""
+    inertia, mass = inertial.find("inertia"), inertial.find("mass")
+    if inertia is None:
+        return "no <inertia>"
+    missing = [a for a in _INERTIA_ATTRS if a not in inertia.attrib]
+    if missing:
+        return f"<inertia> without {missing}"
+    if mass is None or "value" not in mass.attrib:
+        return "no <mass value=...>"
+    texts = {"<mass value>": mass.get("value"), **{f"<inertia {a}>": inertia.get(a) for a in _INERTIA_ATTRS}}
+    odd = {k: v for k, v in texts.items() if unreadable_number(v)}
+    if odd:
+        return f"values Pinocchio's URDF parser does not read as numbers ({odd}: write plain decimals)"
+    return None
+
+
 def _check_inertials(root, path: Path) -> None:
     """Refuse <inertial> elements that Pinocchio would drop while perturb scales them.
 
     Pinocchio's parser (urdfdom) drops the whole ``<inertial>`` of a link whose ``<inertia>`` lacks an
-    attribute or whose ``<mass>`` has no value: the "perturbed" model would then silently keep (or lose) a
-    body the record says was scaled.
+    attribute, whose ``<mass>`` has no value, or with a value it does not read as a number: the "perturbed"
+    model would then silently keep (or lose) a body the record says was scaled.
     """
     for link in root.iterfind("link"):
         for inertial in link.iterfind("inertial"):
-            inertia, mass = inertial.find("inertia"), inertial.find("mass")
-            missing = [] if inertia is None else [a for a in _INERTIA_ATTRS if a not in inertia.attrib]
-            if inertia is None or missing or mass is None or "value" not in mass.attrib:
-                if inertia is None:
-                    what = "no <inertia>"
-                elif missing:
-                    what = f"<inertia> without {missing}"
-                else:
-                    what = "no <mass value=...>"
+            what = _inertial_defect(inertial)
+            if what is not None:
                 raise URDFError(
                     f"link {link.get('name')!r} of {str(path)!r} has an <inertial> with {what}; Pinocchio "
-                    "ignores such an <inertial>, so perturb refuses it: complete the element"
+                    "ignores such an <inertial>, so perturb refuses it: complete or correct the element"
                 )
 
 
@@ -284,8 +302,10 @@ class _Link:
         for a, (r, c) in zip(_INERTIA_ATTRS, ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
             i.set(a, repr(float(self.inertia[r, c])))
         origin = self.inertial.find("origin")
-        if origin is None:
-            origin = etree.SubElement(self.inertial, "origin", rpy="0 0 0")
+        if origin is None:  # first, as URDFs write it
+            origin = etree.Element("origin", rpy="0 0 0")
+            self.inertial.insert(0, origin)
+            origin.tail = self.inertial.text
         origin.set("xyz", _text(self.com))
 
 
@@ -862,6 +882,8 @@ def _add_payload(tree: _Tree, m_pay, r_pay, p_com, payload_frame, frame_link) ->
     pl_name = _unique("hybridctl_payload", taken)
     pj_name = _unique("hybridctl_payload_joint", taken | {pl_name})
     i_pay = 0.4 * m_pay * r_pay**2
+    if len(tree.root):
+        tree.root[-1].tail = "\n  "  # the new elements indented as the nominal's top level usually is
     link = etree.SubElement(tree.root, "link", name=pl_name)
     inertial = etree.SubElement(link, "inertial")
     etree.SubElement(inertial, "origin", xyz="0 0 0", rpy="0 0 0")
@@ -878,7 +900,7 @@ def _add_payload(tree: _Tree, m_pay, r_pay, p_com, payload_frame, frame_link) ->
     etree.SubElement(joint, "origin", xyz=_text(p_com), rpy="0 0 0")
     for elem in (link, joint):
         etree.indent(elem, space="  ", level=1)
-        elem.tail = "\n"
+    link.tail, joint.tail = "\n  ", "\n"
     tree.links.append(_Link(link, tree.path))
     tree.joints[pj_name] = (joint, "fixed", frame_link, pl_name)
     return {

@@ -19,6 +19,7 @@ from hybridctl.errors import (
     ModelMismatchError,
     ModelWarning,
     ParameterError,
+    SingularMassMatrixError,
     UnsupportedJointError,
     URDFError,
 )
@@ -429,9 +430,38 @@ def test_incomplete_inertial_is_refused(tmp_path):
     )
     bad = tmp_path / "partial.urdf"
     bad.write_text(text)
-    with pytest.warns(ModelWarning, match="incomplete <inertial>.*loaded massless"):
+    with pytest.warns(ModelWarning, match="incomplete <inertial>.*loaded as a point mass"):
         nominal = load_model(str(bad), load_geometry=False)
+    assert nominal.model.inertias[1].mass == 4.0 and not nominal.model.inertias[1].inertia.any()  # as it says
     with pytest.raises(URDFError, match=r"link 'link1'.*<inertia> without \['ixy'"):
+        perturb(nominal, out_dir=tmp_path)
+
+
+@pytest.mark.parametrize("where, value", [("ixx", "0.1 "), ("ixx", "1_0"), ("mass", "4 ")])
+def test_an_inertial_value_pinocchio_cannot_read_is_refused(tmp_path, where, value):
+    """A value Python reads as a number but Pinocchio's URDF parser does not ('0.1 ', '1_0', '4 '): the parser keeps
+    only what it read before it (an unreadable inertia: a point mass; an unreadable mass: nothing), so load_model
+    says what the link is loaded as, checked against Pinocchio, and perturb refuses the link instead of writing
+    a file whose link now has what the nominal lacks."""
+    text = TWO_LINK.read_text().replace(
+        '<mass value="4"/>\n      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>',
+        f'<mass value="{value if where == "mass" else 4}"/>\n      '
+        f'<inertia ixx="{value if where == "ixx" else 0.1}" ixy="0" ixz="0" iyy="0.2" iyz="0" izz="0.2"/>', 1)
+    bad = tmp_path / "odd.urdf"
+    bad.write_text(text)
+    read = pin.buildModelFromUrdf(str(bad)).inertias[1]
+    assert not read.inertia.any() and read.mass == (0.0 if where == "mass" else 4.0)
+    loaded = "loaded massless" if where == "mass" else "loaded as a point mass"
+    said = f"incomplete <inertial>.*not a number Pinocchio's URDF parser reads.*{loaded}"
+    if where == "mass":  # the two-link arm's links are point masses: massless, link 1 leaves M(q) singular
+        with pytest.warns(ModelWarning, match=said), pytest.raises(SingularMassMatrixError, match="'joint1'"):
+            load_model(str(bad), load_geometry=False)
+        nominal = load_model(str(TWO_LINK), load_geometry=False)
+        nominal.urdf_path = bad  # the file edited after loading: perturb reads it and refuses it all the same
+    else:
+        with pytest.warns(ModelWarning, match=said):
+            nominal = load_model(str(bad), load_geometry=False)
+    with pytest.raises(URDFError, match=r"link 'link1'.*do(es)? not read as numbers .*'<(mass value|inertia ixx)>'"):
         perturb(nominal, out_dir=tmp_path)
 
 

@@ -10,7 +10,8 @@ Run by hand (not a test):  python benchmarks/bench_fast.py [--repeats 3] [--swee
     states — for UR5 and Panda (target ≤ 3);
 (c) with ``--sweep``: ``hybridctl sweep`` of 64 Panda plants × (ctc, hybrid) × 2 s on 2 workers, wall
     time including start-up, against the floor of (b) spread over the cores (target ≤ 4; the floor from a
-    2 s CTC run, best of 7, measured again just before each sweep), ``--repeats`` times cold (empty caches:
+    2 s CTC run, best of 7, measured again just before each sweep by one process per core at once, and also
+    by one process alone, divided by the cores: the former reading), ``--repeats`` times cold (empty caches:
     the H∞ design solved, every perturbed URDF written), each followed by a warm one (the same caches:
     :mod:`hybridctl.design_cache`, the perturbation index of :func:`hybridctl.perturb`); the workers are
     forked from the campaign's process while it designs (:mod:`hybridctl._worker`), or come from the
@@ -139,7 +140,7 @@ def ratio_c(samples: int = 64, T: float = 2.0, workers: int = 2, caches: str | N
         env["HYBRIDCTL_START_METHOD"] = start_method
     if caches is not None:
         env.update(HYBRIDCTL_CACHE=os.path.join(caches, "urdf"), HYBRIDCTL_DESIGN_CACHE=os.path.join(caches, "designs"))
-    per_step = sweep_floor_per_step(T)  # first: then the sweep's CPU is measured against it (no overlap)
+    per_step = parallel_floor_per_step(T, workers)  # first: then the sweep is measured against it (no overlap)
     with tempfile.TemporaryDirectory() as tmp:
         cmd = [sys.executable, "-m", "hybridctl.cli", "sweep", "--robot", "panda", "--samples", str(samples),
                "--duration", str(T), "--workers", str(workers), "--out", os.path.join(tmp, "c")]
@@ -148,7 +149,11 @@ def ratio_c(samples: int = 64, T: float = 2.0, workers: int = 2, caches: str | N
                        cwd=os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
         wall = time.perf_counter() - t0
     floor = samples * 2 * round(T / 1e-3) * per_step / workers
+    _SINGLE.append(samples * 2 * round(T / 1e-3) * sweep_floor_per_step(T) / workers)  # the former reading
     return wall, floor, wall / floor
+
+
+_SINGLE: list = []  # (c)'s floor measured in one process, divided by the cores (the former reading), per sweep
 
 
 _FLOOR_RUN: dict = {}
@@ -164,6 +169,32 @@ def sweep_floor_per_step(T: float) -> float:
         _FLOOR_RUN[T] = (exp.run(exp.controller("ctc"), progress=False), exp.make_plant().model)
     r, model = _FLOOR_RUN[T]
     return floor_of(r, model, repeat=7) / len(r.tau)
+
+
+def _floor_together(T: float, barrier, out) -> None:
+    """In a forked process: wait for the others, then the floor of one sample-step (:func:`sweep_floor_per_step`)
+    while they measure theirs."""
+    barrier.wait()
+    out.put(sweep_floor_per_step(T))
+
+
+def parallel_floor_per_step(T: float, workers: int) -> float:
+    """The floor of one sample-step [s] with ``workers`` processes measuring it at once, one per core (the
+    slowest of them): the floor spread over the cores as the sweep's workers spread, so that what two busy
+    cores cost each other on the shared host (up to 30 % here, not seen by one process alone) is in the
+    floor as it is in the sweep."""
+    import multiprocessing as mp
+
+    sweep_floor_per_step(T)  # the CTC run, made here and inherited by the forked processes
+    ctx = mp.get_context("fork")
+    barrier, out = ctx.Barrier(workers), ctx.Queue()
+    procs = [ctx.Process(target=_floor_together, args=(T, barrier, out)) for _ in range(workers)]
+    for pr in procs:
+        pr.start()
+    values = [out.get(timeout=300) for _ in procs]
+    for pr in procs:
+        pr.join()
+    return max(values)
 
 
 def ratio_d(n: int = 16, T: float = 1.0) -> tuple[float, float, float]:
@@ -242,12 +273,15 @@ def main():
     if rows["c"]:
         print(_row("(c) sweep panda 64×(ctc,hybrid)×2 s cold", rows["c"], "s", "≤ 4"))
         print(_row("(c) the same, warm caches", rows["cw"], "s", "≤ 4"))
-        # the most conservative reading: every sweep against the fastest floor measured in this run
-        fastest = min(v[1] for v in rows["c"] + rows["cw"])
+        # the same sweeps against the floor measured in one process and divided by the cores (the former reading,
+        # which leaves out what two busy cores cost each other), and against the fastest such floor of this run
+        single = {"c": _SINGLE[0::2], "cw": _SINGLE[1::2]}
+        fastest = min(_SINGLE)
         for label, key in (("cold", "c"), ("warm", "cw")):
-            r = [v[0] / fastest for v in rows[key]]
-            print(f"(c) {label} against the run's fastest floor ({fastest:.3f} s): ratio {statistics.median(r):6.2f} "
-                  f"(spread {min(r):.2f}–{max(r):.2f})")
+            r = [v[0] / f for v, f in zip(rows[key], single[key])]
+            rf = [v[0] / fastest for v in rows[key]]
+            print(f"(c) {label}, floor of one process ÷ 2: ratio {statistics.median(r):6.2f} (spread {min(r):.2f}–"
+                  f"{max(r):.2f}); against its fastest ({fastest:.3f} s): {statistics.median(rf):.2f}")
     if rows["d"]:
         print(_row("(d) panda batch of 16 (µs/sample-step)", rows["d"], "µs", "×single"))
 

@@ -339,6 +339,57 @@ def test_everything_not_perturbed_is_kept_as_written(tmp_path):
                  .get("value")) == 4.0
 
 
+@pytest.mark.parametrize("old, new, pattern", [
+    ('<origin xyz="0.5 0 0" rpy="0 1.5707963267948966 0"/>', '<origin xyz="0.5 0" rpy="0 1.5707963267948966 0"/>',
+     r"origin xyz of a <visual> of link 'link1'.*'0.5 0': expected 3 numbers"),
+    ('<cylinder radius="0.03" length="1"/>', '<cylinder radius="thin" length="1"/>',
+     r"cylinder radius of a <visual> of link 'link1'.*'thin': expected 1 numbers"),
+])
+def test_a_bad_number_in_what_perturb_scales_names_it(tmp_path, old, new, pattern):
+    """A geometry value perturb must scale but cannot read gives URDFError naming the element and the link (the
+    nominal loads: Pinocchio does not need the visuals)."""
+    src = tmp_path / "bad.urdf"
+    src.write_text(TWO_LINK.read_text().replace(old, new, 1))
+    nominal = load_model(str(src), load_geometry=False)
+    with pytest.raises(URDFError, match=pattern):
+        perturb(nominal, length_scale=1.2, out_dir=tmp_path / "out")
+    perturb(nominal, mass_scale=2.0, out_dir=tmp_path / "out")  # length 1: the geometry is not rewritten
+
+
+def test_an_inertial_without_origin_gets_one(tmp_path):
+    """An <inertial> without <origin> (its CoM at the link frame) gets one when its CoM moves, first in the element,
+    and Pinocchio reads the moved CoM."""
+    text = TWO_LINK.read_text().replace(
+        '<origin xyz="1 0 0" rpy="0 0 0"/>\n      <mass value="4"/>\n'
+        '      <inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>',
+        '<mass value="4"/>\n      <inertia ixx="0.1" ixy="0" ixz="0" iyy="0.1" iyz="0" izz="0.1"/>', 1)
+    assert "0.1" in text
+    src = tmp_path / "no_origin.urdf"
+    src.write_text(text)
+    nominal = load_model(str(src), load_geometry=False)
+    np.testing.assert_array_equal(nominal.model.inertias[1].lever, [0.0, 0.0, 0.0])
+    actual = perturb(nominal, com_shift={"link1": (0.1, 0.0, -0.2)}, out_dir=tmp_path / "out")
+    inertial = etree.parse(str(actual.urdf_path)).getroot().find("link[@name='link1']/inertial")
+    assert inertial[0].tag == "origin" and inertial[0].get("rpy") == "0 0 0"
+    np.testing.assert_allclose(actual.model.inertias[1].lever, [0.1, 0.0, -0.2], rtol=0, atol=1e-15)
+
+
+def test_the_parsed_nominal_follows_its_file(tmp_path):
+    """perturb parses a nominal once per process and keys it by the file's bytes: a file rewritten (here: link 2's
+    mass, reloaded) is parsed again, and two perturbations in a row do not see each other's edits."""
+    src = tmp_path / "arm.urdf"
+    src.write_text(TWO_LINK.read_text())
+    first = perturb(load_model(str(src), load_geometry=False), payload=1.0, payload_frame="link2",
+                    out_dir=tmp_path / "a")
+    second = perturb(load_model(str(src), load_geometry=False), payload=1.0, payload_frame="link2",
+                     out_dir=tmp_path / "b")
+    for actual in (first, second):  # one payload link each, never two
+        assert len(etree.parse(str(actual.urdf_path)).getroot().findall("link[@name='hybridctl_payload']")) == 1
+    src.write_text(TWO_LINK.read_text().replace('<mass value="4"/>', '<mass value="5"/>', 2))
+    changed = perturb(load_model(str(src), load_geometry=False), mass_scale=2.0, out_dir=tmp_path / "c")
+    assert [changed.model.inertias[i].mass for i in (1, 2)] == [10.0, 10.0]
+
+
 def test_file_naming_and_cache(two_link, tmp_path):
     """Default folder $HYBRIDCTL_CACHE; file <name>-<12 hex>.urdf; the same perturbation, the same file."""
     assert cache_dir() == tmp_path / "cache"

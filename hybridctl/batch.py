@@ -278,8 +278,9 @@ class _Lockstep:
         self.step_views = [(*self.plant_models[i], RK[i, 0], RK[i, 1], RK[i, 2], RK[i, 3], A[i], U[0, i], U[1, i],
                             U[2, i]) for i in act]
 
-    def _control(self, t, k, qd, vd, ad, act):
-        """The commanded torques of the active samples, (n_s, nv); the parts logged."""
+    def _control(self, t, k, qd, vd, ad, sel):
+        """The commanded torques of the active samples, (n_s, nv); the parts logged (``sel``: the active rows, a
+        slice when all are)."""
         RK, kern = self.RK, self.kernels
         if self.kind == "hybrid":
             crba, nle = pin.crba, pin.nonLinearEffects
@@ -288,8 +289,8 @@ class _Lockstep:
                 H[:] = nle(m, d, q, v)
             kern["hybrid_step_batch_loops"](t, RK, qd, vd, ad, self.Ms, self.Hs, self.Cs, self.STs, self.active,
                                             self.OUT)
-            self.PARTS[act, k] = self.OUT[act, 1:7]
-            self.WN[act, k] = self.STs[act, self.K.S_NORM]
+            self.PARTS[sel, k] = self.OUT[sel, 1:7]
+            self.WN[sel, k] = self.STs[sel, self.K.S_NORM]
             return self.OUT[:, 0]
         kern["ctc_accel_batch_loops"](RK, qd, vd, ad, self.KP, self.KV, self.active, self.A)
         rnea = pin.rnea
@@ -341,6 +342,9 @@ class _Lockstep:
         ts, h = lanes[0].log.t.tolist(), lanes[0].log.dt
         dist = lanes[0].dist
         qd, vd, ad = ref0
+        # the active rows of the batch arrays: a slice while every sample runs (a row assignment costs 0.4 µs so,
+        # 4.7 µs through a list of 8 indices), the index array once some have stopped; the same rows either way
+        sel = slice(None)
         wall0 = time.perf_counter()
         try:
             for k in range(N + 1):
@@ -349,20 +353,20 @@ class _Lockstep:
                     qd, vd, ad = _reference(reference, t, nq, nv)
                 if shared is not None:
                     shared.clear()
-                self.Q[act, k], self.V[act, k] = self.RK[act, 0], self.RK[act, 1]
-                self.QD[act, k], self.VD[act, k], self.AD[act, k] = qd, vd, ad
+                self.Q[sel, k], self.V[sel, k] = self.RK[sel, 0], self.RK[sel, 1]
+                self.QD[sel, k], self.VD[sel, k], self.AD[sel, k] = qd, vd, ad
                 if k == N:
                     for i in act:
                         ends[i] = (N, None, time.perf_counter() - wall0)
                     break
-                tau_c = self._control(t, k, qd, vd, ad, act)
-                self.TAUC[act, k] = tau_c[act]
+                tau_c = self._control(t, k, qd, vd, ad, sel)
+                self.TAUC[sel, k] = tau_c[sel]
                 if self.clamp:
                     tau = np.empty_like(tau_c)
                     self.kernels["clamp_batch_loops"](tau_c, self.LIM, self.COUNT, self.EXCESS, self.active, tau)
                 else:
                     tau = tau_c
-                self.TAU[act, k] = tau[act]
+                self.TAU[sel, k] = tau[sel]
                 try:
                     d0, div = self._step(tau, t, h, dist, act)
                 except SourceError as exc:  # a bad disturbance value: every sample keeps its run so far
@@ -370,10 +374,11 @@ class _Lockstep:
                         ends[i] = (k, (exc.source, k, f"{exc} (period {k})"), time.perf_counter() - wall0)
                     break
                 if d0 is not None:
-                    self.TAUD[act, k] = d0
+                    self.TAUD[sel, k] = d0
                 if div.any():
                     act = self._stop_diverged(act, div, k, t, reference, ends, wall0)
                     self.active = np.array(act, dtype=np.int64)
+                    sel = self.active
                     self._views(act, models)
                     if not act:
                         break

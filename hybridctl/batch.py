@@ -29,7 +29,17 @@ import pinocchio as pin
 from . import disturbances as _dist
 from ._validate import positive, state_shapes
 from .errors import DivergenceError, ParameterError, ShapeError, SourceError
-from .simulate import _blame, _check_controller_fits, _Lane, _Log, _metadata, _progress, _reference, as_plant
+from .simulate import (
+    _blame,
+    _check_controller_fits,
+    _Lane,
+    _Log,
+    _metadata,
+    _progress,
+    _reference,
+    _reference_table,
+    as_plant,
+)
 from .trajectories import evaluate
 
 
@@ -327,6 +337,17 @@ class _Lockstep:
         kern["rk4_finish_batch_loops"](RK, A, h, self.MAXV, self.active, div)
         return d0, div
 
+    def _log_states(self, k: int, t: float, sel, reference, table: bool, ref: tuple) -> tuple:
+        """Period k's reference (``ref`` at k = 0; tabulated, or called) with the states and reference logged."""
+        if table:
+            ref = self.QD[0, k], self.VD[0, k], self.AD[0, k]
+        elif k > 0:
+            ref = _reference(reference, t, self.QD.shape[2], self.VD.shape[2])
+        self.Q[sel, k], self.V[sel, k] = self.RK[sel, 0], self.RK[sel, 1]
+        if not table:
+            self.QD[sel, k], self.VD[sel, k], self.AD[sel, k] = ref
+        return ref
+
     def run(self, reference, ref0, shared, N: int, nq: int, nv: int, bar):
         """The lockstep loop; per lane ``(k_done, failure, wall)`` as :func:`_run` returns them."""
         from .plants.pinocchio import PinocchioPlant  # noqa: F401 - the plants' own state is synced below
@@ -342,6 +363,9 @@ class _Lockstep:
         ts, h = lanes[0].log.t.tolist(), lanes[0].log.dt
         dist = lanes[0].dist
         qd, vd, ad = ref0
+        table = _reference_table(reference, lanes[0].log)  # the reference over the grid at once, as a single run
+        if table:  # tabulates it (the same values as its calls), for every sample
+            self.QD[1:], self.VD[1:], self.AD[1:] = self.QD[0], self.VD[0], self.AD[0]
         # the active rows of the batch arrays: a slice while every sample runs (a row assignment costs 0.4 µs so,
         # 4.7 µs through a list of 8 indices), the index array once some have stopped; the same rows either way
         sel = slice(None)
@@ -349,12 +373,9 @@ class _Lockstep:
         try:
             for k in range(N + 1):
                 t = ts[k]
-                if k > 0:
-                    qd, vd, ad = _reference(reference, t, nq, nv)
                 if shared is not None:
                     shared.clear()
-                self.Q[sel, k], self.V[sel, k] = self.RK[sel, 0], self.RK[sel, 1]
-                self.QD[sel, k], self.VD[sel, k], self.AD[sel, k] = qd, vd, ad
+                qd, vd, ad = self._log_states(k, t, sel, reference, table, (qd, vd, ad))
                 if k == N:
                     for i in act:
                         ends[i] = (N, None, time.perf_counter() - wall0)

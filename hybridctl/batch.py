@@ -337,12 +337,12 @@ class _Lockstep:
         kern["rk4_finish_batch_loops"](RK, A, h, self.MAXV, self.active, div)
         return d0, div
 
-    def _log_states(self, k: int, t: float, sel, reference, table: bool, ref: tuple) -> tuple:
+    def _log_states(self, k: int, t: float, sel, reference, table: bool, ref: tuple, nq: int, nv: int) -> tuple:
         """Period k's reference (``ref`` at k = 0; tabulated, or called) with the states and reference logged."""
         if table:
             ref = self.QD[0, k], self.VD[0, k], self.AD[0, k]
         elif k > 0:
-            ref = _reference(reference, t, self.QD.shape[2], self.VD.shape[2])
+            ref = _reference(reference, t, nq, nv)
         self.Q[sel, k], self.V[sel, k] = self.RK[sel, 0], self.RK[sel, 1]
         if not table:
             self.QD[sel, k], self.VD[sel, k], self.AD[sel, k] = ref
@@ -375,7 +375,7 @@ class _Lockstep:
                 t = ts[k]
                 if shared is not None:
                     shared.clear()
-                qd, vd, ad = self._log_states(k, t, sel, reference, table, (qd, vd, ad))
+                qd, vd, ad = self._log_states(k, t, sel, reference, table, (qd, vd, ad), nq, nv)
                 if k == N:
                     for i in act:
                         ends[i] = (N, None, time.perf_counter() - wall0)

@@ -311,14 +311,15 @@ def _float(text) -> float:
 
 
 #: A number as Pinocchio's URDF parser (urdfdom) reads it: leading blanks, a plain decimal, no trailing characters.
-#: Python's float() also takes "1_0", "0.1 " or other digits, which urdfdom refuses (it then drops the element).
+#: Python's float() also takes "1_0", "0.1 " or other digits, which urdfdom refuses (it then stops reading the
+#: element, keeping what it read before).
 _URDF_NUMBER = re.compile(r"\s*[+-]?(\d+\.?\d*|\.\d+)([eE][+-]?\d+)?")
 _NON_FINITE = {"nan", "+nan", "-nan", "inf", "+inf", "-inf", "infinity", "+infinity", "-infinity"}
 
 
 def unreadable_number(text) -> bool:
-    """True when ``text`` is a number to Python but not to urdfdom (``"0.1 "``, ``"1_0"``, ...): urdfdom then drops
-    the element it is in, while code reading the file with ``float`` would see a value. A non-number, or
+    """True when ``text`` is a number to Python but not to urdfdom (``"0.1 "``, ``"1_0"``, ...): urdfdom then stops
+    reading the element it is in, while code reading the file with ``float`` would see a value. A non-number, or
     nan / inf (both dropped by urdfdom and non-finite to Python, so caught as such), is not "unreadable" here."""
     if text is None or _URDF_NUMBER.fullmatch(text) or text.strip().lower() in _NON_FINITE:
         return False
@@ -332,7 +333,8 @@ def unreadable_number(text) -> bool:
 def _inertial_values(inertial) -> tuple[float, np.ndarray] | None:
     """(mass, 3×3 inertia) of an <inertial> element, NaN where unreadable; None if incomplete.
 
-    Incomplete means an element or attribute missing: urdfdom then drops the whole <inertial>.
+    Incomplete means an element or attribute missing, or a value urdfdom does not read as a number: urdfdom then
+    keeps only what it read before (:func:`_partial_read`).
     """
     mass, inertia = inertial.find("mass"), inertial.find("inertia")
     if mass is None or inertia is None or "value" not in mass.attrib:
@@ -340,7 +342,7 @@ def _inertial_values(inertial) -> tuple[float, np.ndarray] | None:
     if any(k not in inertia.attrib for k in _INERTIA_KEYS):
         return None
     if any(unreadable_number(t) for t in (mass.get("value"), *(inertia.get(k) for k in _INERTIA_KEYS))):
-        return None  # urdfdom drops the whole <inertial>, as for a missing attribute
+        return None  # urdfdom reads it only in part, as with a missing attribute
     ixx, ixy, ixz, iyy, iyz, izz = (_float(inertia.get(k, "nan")) for k in _INERTIA_KEYS)
     return _float(mass.get("value")), np.array([[ixx, ixy, ixz], [ixy, iyy, iyz], [ixz, iyz, izz]])
 
@@ -368,7 +370,7 @@ def _link_problem(name: str, inertial, where: str) -> str | None:
     """Why a moving link's <inertial> is not a rigid body (None when it is, or when it is only slightly off)."""
     values = _inertial_values(inertial)
     if values is None:
-        return None  # an incomplete <inertial>: urdfdom drops it (the link is massless, checked through M)
+        return None  # an incomplete <inertial>: urdfdom reads it in part (a point mass or nothing; checked through M)
     m, inertia = values
     if not np.isfinite(m) or m < 0:
         return f"link {name!r} of {where} has mass {m!r}: a mass must be finite and >= 0"

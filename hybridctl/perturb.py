@@ -202,8 +202,9 @@ _NOMINALS_MAX = 8
 
 
 def _parse_nominal(path: Path, data: bytes):
-    """The root element of the URDF ``data`` (read from ``path``), parsed once per process; every perturbation
-    edits a deep copy of it. URDFError if it is not well-formed XML."""
+    """The root element of the URDF ``data`` (read from ``path``), parsed and checked (:func:`_check_inertials`)
+    once per process; every perturbation edits a deep copy of it. URDFError if it is not well-formed XML or
+    has an ``<inertial>`` perturb refuses."""
     from lxml import etree
 
     key = (str(path), hashlib.sha256(data).digest())
@@ -215,6 +216,7 @@ def _parse_nominal(path: Path, data: bytes):
             raise URDFError(f"{str(path)!r} is not well-formed XML: {exc}") from exc
         if root.tag != "robot":
             raise URDFError(f"{str(path)!r} is not a URDF: its root element is <{root.tag}>, not <robot>")
+        _check_inertials(root, path)  # once per parse: a refused file is never kept
         if len(_NOMINALS) >= _NOMINALS_MAX:
             _NOMINALS.pop(next(iter(_NOMINALS)))
         _NOMINALS[key] = root
@@ -238,8 +240,8 @@ def _text(values) -> str:
 
 
 def _inertial_defect(inertial) -> str | None:
-    """Why Pinocchio's parser (urdfdom) drops this ``<inertial>`` (a part missing, or a value it does not read as a
-    number, such as ``"0.1 "`` or ``"1_0"``, which Python's ``float`` would take), or None."""
+    """Why Pinocchio's parser (urdfdom) reads only part of this ``<inertial>`` (a part missing, or a value it does
+    not read as a number, such as ``"0.1 "`` or ``"1_0"``, which Python's ``float`` would take), or None."""
     inertia, mass = inertial.find("inertia"), inertial.find("mass")
     if inertia is None:
         return "no <inertia>"
@@ -258,9 +260,9 @@ def _inertial_defect(inertial) -> str | None:
 def _check_inertials(root, path: Path) -> None:
     """Refuse <inertial> elements that Pinocchio would drop while perturb scales them.
 
-    Pinocchio's parser (urdfdom) drops the whole ``<inertial>`` of a link whose ``<inertia>`` lacks an
-    attribute, whose ``<mass>`` has no value, or with a value it does not read as a number: the "perturbed"
-    model would then silently keep (or lose) a body the record says was scaled.
+    Pinocchio's parser (urdfdom) reads only part of an ``<inertial>`` whose ``<inertia>`` lacks an attribute,
+    whose ``<mass>`` has no value, or with a value it does not read as a number (what it read before: a point
+    mass, or nothing): the "perturbed" model would then silently keep (or lose) what the record says was scaled.
     """
     for link in root.iterfind("link"):
         for inertial in link.iterfind("inertial"):
@@ -268,7 +270,7 @@ def _check_inertials(root, path: Path) -> None:
             if what is not None:
                 raise URDFError(
                     f"link {link.get('name')!r} of {str(path)!r} has an <inertial> with {what}; Pinocchio "
-                    "ignores such an <inertial>, so perturb refuses it: complete or correct the element"
+                    "reads such an <inertial> only in part, so perturb refuses it: complete or correct the element"
                 )
 
 
@@ -470,7 +472,7 @@ def _scale_geometry(item, s: float, urdf_dir: Path, what: str) -> None:
         if s != 1.0:
             scale = mesh.get("scale")
             old = np.ones(3) if scale is None else _floats(scale, 3, f"the mesh scale of {what}")
-            mesh.set("scale", _text(np.full(3, s) if scale is None else old * s))
+            mesh.set("scale", _text(old * s))
     if s == 1.0:
         return
     for tag, attrs, n in (("box", ("size",), 3), ("cylinder", ("radius", "length"), 1), ("sphere", ("radius",), 1)):
@@ -775,7 +777,6 @@ def _read_nominal(nominal):
         raise ModelNotFoundError(f"the nominal's URDF {str(src)!r} does not exist any more")
     src_bytes = src.read_bytes()
     root = _parse_nominal(src, src_bytes)
-    _check_inertials(root, src)
     tree = _Tree(root, src)
     # perturb works from the file: refuse a nominal whose in-memory model no longer matches it.
     # (A mass urdfdom cannot read, e.g. "nan" on a link that never moves, is dropped by Pinocchio.)

@@ -1,14 +1,18 @@
 """The live loop against the virtual robot, beside the offline simulation of the same plant and reference.
 
     python benchmarks/bench_live.py [--robot panda] [--plant mujoco] [--duration 30] [--rates 1000,500]
-                                    [--controllers hybrid,ctc,smc]
+                                    [--controllers hybrid,ctc,smc] [--write docs/results/live.json]
 
 For each rate and controller: `hybridctl serve-robot` (the preset's default perturbed arm, seed 0, on the given
-plant) in its own process, `run_live` driving it for ``--duration`` seconds, and the offline simulation of the same
-arm, plant, reference, start and period (no measurement delay on either side). Prints per row the controller's
-compute time (state in to torque out) p50 / p99 / p99.9 / max, the missed deadlines, the late commands the robot
-counted, the periods it skipped, and the worst-joint L2 live and offline with their ratio; then the loop's own
-overhead per period, with a controller that returns zeros (``--overhead``).
+plant, no measurement delay or noise) in its own process, :func:`hybridctl.live.run_live` driving it for
+``--duration`` seconds with its defaults (safety layer on, real-time scheduling asked for), and the offline
+simulation of the same arm, plant, reference and period from the same start (at rest on the reference's first
+point, no disturbance torque, no measurement delay: what the virtual robot does). Per row:
+the compute time (state in to torque out) p50 / p99 / p99.9 / max, of it the controller's update (p99.9) and the
+loop's own overhead (compute less the update, p50 and p99.9), the missed deadlines, the late commands the robot
+counted and the periods it stepped after a stall of its own, and the worst-joint L2 live and offline with their
+ratio. A run the robot or the safety layer stopped is a row with its reason. ``--write`` keeps it all (and the
+provenance) for ``benchmarks/publish.py``, which renders the table of examples/README.md from it.
 """
 
 from __future__ import annotations
@@ -20,27 +24,15 @@ import sys
 import warnings
 from pathlib import Path
 
+import numpy as np
+
 import hybridctl as hc
 from hybridctl.live import UDPRobot, run_live
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import _results  # noqa: E402
+
 ROOT = Path(__file__).resolve().parent.parent
-
-
-class _Zero:
-    """The loop's own cost: a controller that computes nothing (it returns the gravity torque of the start, computed
-    once, so that the arm hangs on for the run)."""
-
-    def __init__(self, robot, q0):
-        import pinocchio as pin
-
-        self.robot, self.name = robot, "zero"
-        self._z = pin.computeGeneralizedGravity(robot.model, robot.model.createData(), q0).copy()
-
-    def reset(self):
-        pass
-
-    def update(self, t, q, v, q_d, v_d, a_d):
-        return self._z
 
 
 def _serve(robot: str, plant: str, dt: float, duration: float):
@@ -51,6 +43,53 @@ def _serve(robot: str, plant: str, dt: float, duration: float):
     return proc, f"udp://127.0.0.1:{m.group(1)}"
 
 
+def _counter(pattern: str, text: str):
+    m = re.search(pattern, text or "")
+    return int(m.group(1)) if m else None
+
+
+def one(preset, name: str, rate: int, duration: float, plant: str) -> dict:
+    """One live run and its offline twin."""
+    dt = 1.0 / rate
+    exp = hc.Experiment.from_preset(preset, 0, T=duration, dt=dt, plant=plant)
+    proc, address = _serve(preset.name, plant, dt, duration + 15.0)
+    robot = UDPRobot(address, exp.nominal.nq, exp.nominal.nv)
+    stop = None
+    try:
+        r, timing = run_live(robot, exp.controller(name), exp.reference, exp.T, dt=dt, log=lambda *a: None)
+    except hc.LiveError as exc:
+        r, timing, stop = exc.result, exc.timing, str(exc)
+    finally:
+        robot.close()
+        proc.send_signal(2)  # SIGINT: the robot prints its counters
+        out, _ = proc.communicate(timeout=30)
+    twin = exp.replace(v0=np.zeros(exp.nominal.nv), disturbance=None)  # as the virtual robot: at rest, undisturbed
+    offline = twin.run(twin.controller(name), plant=twin.make_plant(), progress=False)
+    granted = dict(timing.pop("realtime", None) or {})
+    return {"rate": rate, "controller": name, "completed": stop is None, "stop": stop, "timing": timing,
+            "robot": {"late": _counter(r"(\d+) late commands", out), "dropped": _counter(r"(\d+) packets dropped", out),
+                      "stalled": _counter(r"(\d+) periods stepped", out)},
+            "l2_live": r.l2().tolist(), "l2_offline": offline.l2().tolist(), "realtime": granted}
+
+
+def row(d: dict) -> str:
+    t = d["timing"]
+    ms = lambda s, k: f"{1e3 * s[k]:.3f}"  # noqa: E731
+    c = t["compute"]
+    cells = " / ".join(ms(c, k) for k in ("p50", "p99", "p99.9", "max"))
+    live, off = max(d["l2_live"]), max(d["l2_offline"])
+    rob = d["robot"]
+    return (f"| {d['rate']} | {d['controller']} | {cells} | {ms(t['controller'], 'p99.9')} | "
+            f"{ms(t['overhead'], 'p50')} / {ms(t['overhead'], 'p99.9')} | {t['missed']} "
+            f"({100 * t['missed_fraction']:.2f} %) | {rob['late']} / {rob['stalled']} | {live:.3g} | {off:.3g} | "
+            f"{live / off:.2f} | {'completed' if d['completed'] else d['stop']} |")
+
+
+HEADER = ("| rate [Hz] | controller | compute p50 / p99 / p99.9 / max [ms] | update p99.9 [ms] | loop overhead p50 / "
+          "p99.9 [ms] | missed deadlines | robot: late / stalled | L2 live [rad] | L2 offline [rad] | live ÷ offline "
+          "| run |\n|---|---|---|---|---|---|---|---|---|---|---|")
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--robot", default="panda")
@@ -58,42 +97,20 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--rates", default="1000,500")
     ap.add_argument("--controllers", default="hybrid,ctc,smc")
-    ap.add_argument("--overhead", action="store_true", help="also time the loop with a zero controller")
+    ap.add_argument("--write", default=None, metavar="JSON", help="keep the rows for benchmarks/publish.py")
     args = ap.parse_args()
     warnings.simplefilter("ignore")
+    prov = _results.provenance(_results.command_line())
     preset = hc.presets[args.robot]
-    print("| rate [Hz] | controller | compute p50 / p99 / p99.9 / max [ms] | missed | robot late / skipped "
-          "| L2 live [rad] | L2 offline [rad] | live ÷ offline |")
-    print("|---|---|---|---|---|---|---|---|")
+    print(HEADER)
+    rows = []
     for rate in (int(r) for r in args.rates.split(",")):
-        dt = 1.0 / rate
-        exp = hc.Experiment.from_preset(preset, 0, T=args.duration, dt=dt, plant=args.plant)
-        names = [c for c in args.controllers.split(",") if c] + (["zero"] if args.overhead else [])
-        for name in names:
-            ctrl = _Zero(exp.nominal, exp.q0) if name == "zero" else exp.controller(name)
-            proc, address = _serve(args.robot, args.plant, dt, args.duration + 15.0)
-            robot = UDPRobot(address, exp.nominal.nq, exp.nominal.nv)
-            try:
-                r, timing = run_live(robot, ctrl, exp.reference, exp.T, dt=dt, log=lambda *a: None)
-            except hc.LiveError as exc:
-                r, timing = exc.result, exc.timing
-                print(f"| {rate} | {name} | stopped: {exc} |")
-            finally:
-                robot.close()
-                proc.send_signal(2)  # SIGINT: the robot prints its counters
-                out, _ = proc.communicate(timeout=30)
-            late = re.search(r"(\d+) late commands", out or "")
-            c = timing["compute"]
-            cells = " / ".join(f"{1e3 * c[k]:.3f}" for k in ("p50", "p99", "p99.9", "max"))
-            if name == "zero":
-                print(f"| {rate} | loop alone | {cells} | {timing['missed']} ({100 * timing['missed_fraction']:.2f} %)"
-                      f" | {late.group(1) if late else '?'} / {timing['skipped_by_robot']} | — | — | — |")
-                continue
-            offline = exp.run(exp.controller(name), plant=exp.make_plant(), progress=False)
-            live_l2, off_l2 = max(r.l2()), max(offline.l2())
-            print(f"| {rate} | {name} | {cells} | {timing['missed']} ({100 * timing['missed_fraction']:.2f} %) | "
-                  f"{late.group(1) if late else '?'} / {timing['skipped_by_robot']} | {live_l2:.3g} | {off_l2:.3g} | "
-                  f"{live_l2 / off_l2:.2f} |", flush=True)
+        for name in (c for c in args.controllers.split(",") if c):
+            rows.append(one(preset, name, rate, args.duration, args.plant))
+            print(row(rows[-1]), flush=True)
+    if args.write:
+        _results.write(args.write, "live", {"robot": args.robot, "plant": args.plant, "duration": args.duration,
+                                            "rows": rows}, prov)
     return 0
 
 

@@ -255,7 +255,8 @@ def _cmd_serve_robot(args) -> int:
     out = serve_robot(_preset(args), plant=args.plant, port=args.port, dt=args.dt,
                       duration=args.duration, seed=args.seed, unmodelled=args.unmodelled, delay=args.delay,
                       noise_q=args.noise_q, noise_v=args.noise_v, watchdog=args.watchdog, ready=ready)
-    print(f"virtual robot: {out['periods']} periods, {out['late']} late commands, {out['dropped']} packets dropped"
+    print(f"virtual robot: {out['periods']} periods, {out['late']} late commands, {out['dropped']} packets dropped, "
+          f"{out['overruns']} periods stepped after a stall of its own"
           + (f", braked ({out['reason']})" if out["status"] else ""))
     return 0
 

@@ -9,8 +9,8 @@ next; a reply after D_k is a missed deadline, and more than ``max_misses`` in a 
 
 It records the same :class:`~hybridctl.SimResult` as a simulation (plots, ``replay`` and meshcat work on a live
 run; the record ends where the run ended, whatever stopped it) and, per period, the compute time (state in to
-torque out), the period between states, and the lateness against D_k, with p50, p99, p99.9 and max
-(:func:`timing_summary`). The garbage collector is frozen and disabled for the loop; CPU pinning
+torque out; of it, the controller's update, and the rest, the loop's own overhead), the period between states,
+and the lateness against D_k, with p50, p99, p99.9 and max (:func:`timing_summary`). The garbage collector is frozen and disabled for the loop; CPU pinning
 (``sched_setaffinity``) and real-time priority (``SCHED_FIFO``) are asked for and the record says which the
 system granted.
 """
@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import gc
 import os
+import select
 import socket
 import time
 from typing import Protocol
@@ -60,53 +61,44 @@ class UDPRobot:
         self.sock = socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET, socket.SOCK_DGRAM)
         self.sock.bind(("::1" if ":" in host else "127.0.0.1", 0) if host in ("127.0.0.1", "::1", "localhost")
                        else ("", 0))
+        self.sock.setblocking(False)
         self.dropped = self.stale = 0
 
     def connect(self) -> None:
         self.sock.sendto(wire.hello(self.nv), self._peer)
 
     def read(self, timeout: float) -> dict:
-        """The next state from the robot; LiveError(reason="silent") when none comes within ``timeout`` [s]."""
+        """The newest state from the robot (states queued while this process was held up are counted as stale:
+        only the newest counts); LiveError(reason="silent") when none comes within ``timeout`` [s]."""
         deadline = time.monotonic() + timeout
         while True:
+            msg = self._newest()
+            if msg is not None:
+                return {"seq": msg[1], "recv": time.monotonic(), **msg[2]}
             left = deadline - time.monotonic()
             if left <= 0:
                 raise LiveError(f"the robot at {self.address} sent no state for {1e3 * timeout:.0f} ms: it stopped "
                                 "or the link broke", reason="silent")
-            self.sock.settimeout(left)
+            select.select((self.sock,), (), (), left)  # wakes when a packet arrives
+
+    def _newest(self):
+        """The newest valid state waiting in the (non-blocking) socket, or None; foreign packets are dropped and
+        counted, older states counted as stale."""
+        newest = None
+        while True:
             try:
                 data, addr = self.sock.recvfrom(65536)
-            except TimeoutError:
-                continue
+            except (BlockingIOError, InterruptedError):
+                return newest
             except ConnectionRefusedError:  # nothing listens at the address (an ICMP answer)
                 raise LiveError(f"nothing answers at {self.address}", reason="silent") from None
             msg = wire.decode(data, self.nq, self.nv)
             if msg is None or msg[0] != wire.STATE or addr[1] != self._peer[1]:  # foreign, or from another port
                 self.dropped += 1
                 continue
-            newer = self._newest()
-            if newer is not None:  # states queued while this process was held up: only the newest counts
-                msg = newer
-            return {"seq": msg[1], "recv": time.monotonic(), **msg[2]}
-
-    def _newest(self):
-        """The newest valid state waiting in the socket (older ones are counted as stale), or None."""
-        newest = None
-        self.sock.setblocking(False)
-        try:
-            while True:
-                try:
-                    data, addr = self.sock.recvfrom(65536)
-                except (BlockingIOError, InterruptedError):
-                    return newest
-                msg = wire.decode(data, self.nq, self.nv)
-                if msg is None or msg[0] != wire.STATE or addr[1] != self._peer[1]:
-                    self.dropped += 1
-                else:
-                    self.stale += newest is not None or 1
-                    newest = msg
-        finally:
-            self.sock.setblocking(True)
+            if newest is not None:
+                self.stale += 1
+            newest = msg
 
     def send(self, seq: int, tau) -> None:
         self.sock.sendto(wire.torque(seq, tau), self._peer)
@@ -182,8 +174,9 @@ def realtime_restore(granted: dict) -> None:
             pass
 
 
-def timing_summary(compute, period, lateness, missed: int, n: int) -> dict:
-    """p50/p99/p99.9/max of each per-period time [s], and the missed deadlines."""
+def timing_summary(compute, period, lateness, missed: int, n: int, controller=None) -> dict:
+    """p50/p99/p99.9/max of each per-period time [s], and the missed deadlines. ``controller``: the time of the
+    controller's update in each period; the loop's own overhead is the compute time less it, period by period."""
     def stats(x):
         x = np.asarray(x, dtype=float)
         x = x[np.isfinite(x)]
@@ -192,8 +185,12 @@ def timing_summary(compute, period, lateness, missed: int, n: int) -> dict:
         return {"p50": float(np.percentile(x, 50)), "p99": float(np.percentile(x, 99)),
                 "p99.9": float(np.percentile(x, 99.9)), "max": float(np.max(x))}
 
-    return {"periods": n, "compute": stats(compute), "period": stats(period), "lateness": stats(lateness),
-            "missed": int(missed), "missed_fraction": missed / n if n else 0.0}
+    out = {"periods": n, "compute": stats(compute), "period": stats(period), "lateness": stats(lateness),
+           "missed": int(missed), "missed_fraction": missed / n if n else 0.0}
+    if controller is not None:
+        out["controller"] = stats(controller)
+        out["overhead"] = stats(np.asarray(compute, dtype=float) - np.asarray(controller, dtype=float))
+    return out
 
 
 class _Run:
@@ -205,7 +202,10 @@ class _Run:
         self.N, self.dt, self.layer, self.budget, self.max_misses = N, dt, layer, budget, max_misses
         self.log = _loop.Log(N, nominal.nq, nominal.nv, dt)
         self.log.tau_d[:] = 0.0
-        self.compute, self.period, self.lateness = (np.full(N + 1, np.nan) for _ in range(3))
+        # the reference over the whole run before it starts, where it has a vectorised form giving exactly its
+        # calls (its per-period call costs more than a hybrid update); otherwise it is called period by period
+        self.tabulated = _loop.reference_table(reference, self.log)
+        self.compute, self.period, self.lateness, self.controller_time = (np.full(N + 1, np.nan) for _ in range(4))
         self.missed = self.run_of_misses = self.skipped = 0
         self.k_done = 0
         self.t_first = self.prev = None
@@ -238,12 +238,17 @@ class _Run:
         t, q, v = k * self.dt, state["q"], state["v"]
         lg = self.log
         lg.q[k], lg.v[k] = q, v
-        q_d, v_d, a_d = evaluate(self.reference, t, self.nominal.nq, self.nominal.nv)
-        lg.q_d[k], lg.v_d[k], lg.a_d[k] = q_d, v_d, a_d
+        if self.tabulated:
+            q_d, v_d, a_d = lg.q_d[k], lg.v_d[k], lg.a_d[k]
+        else:
+            q_d, v_d, a_d = _loop.reference_at(self.reference, t, self.nominal.nq, self.nominal.nv)
+            lg.q_d[k], lg.v_d[k], lg.a_d[k] = q_d, v_d, a_d
         if k == self.N:
             self.k_done = self.N
             return None
+        t_in = time.monotonic()
         tau_cmd = np.asarray(self.controller.update(t, q, v, q_d, v_d, a_d), dtype=float)
+        self.controller_time[k] = time.monotonic() - t_in
         layer = self.layer
         tau = tau_cmd if layer is None else layer.filter(t, q, v, tau_cmd, now=time.monotonic(), stamp=now,
                                                           seq=state["seq"])
@@ -268,7 +273,8 @@ class _Run:
 
     def record(self, controller, T: float, stop, granted: dict, meta):
         k = self.k_done
-        timing = timing_summary(self.compute[:k], self.period[:k], self.lateness[:k], self.missed, k)
+        timing = timing_summary(self.compute[:k], self.period[:k], self.lateness[:k], self.missed, k,
+                                controller=self.controller_time[:k])
         timing["realtime"] = granted
         timing["dropped_by_loop"] = getattr(self.robot, "dropped", 0)
         timing["stale_states"] = getattr(self.robot, "stale", 0)

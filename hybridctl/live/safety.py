@@ -46,18 +46,24 @@ class SafetyLayer:
         vmax = np.asarray(robot.velocity_limit, dtype=float)
         self.velocity_limit = positive(velocity_fraction, "velocity_fraction") * np.where(
             np.isfinite(vmax) & (vmax > 0), vmax, np.inf)
+        self._step, self._neg_limit = self.torque_rate * self.dt, -self.torque_limit
         self.max_age = 3 * self.dt if max_age is None else positive(max_age, "max_age")
         self.damping = positive(damping, "damping") * np.where(np.isfinite(eff), eff, 10.0)
         self.stop_time = positive(stop_time, "stop_time", allow_zero=True)
         self.rest_velocity = positive(rest_velocity, "rest_velocity")
-        self._pos = []  # (q index, lo, hi, joint name) with the margin applied
+        pos = []  # (q index, lo, hi, joint name) with the margin applied
         lo, hi = np.asarray(m.lowerPositionLimit), np.asarray(m.upperPositionLimit)
         for jid in range(1, m.njoints):
             j = m.joints[jid]
             i = j.idx_q
             if j.nq == 1 and np.isfinite(lo[i]) and np.isfinite(hi[i]) and hi[i] - lo[i] < 1e6:
                 pad = position_margin * (hi[i] - lo[i])
-                self._pos.append((i, lo[i] + pad, hi[i] - pad, m.names[jid]))
+                pos.append((i, lo[i] + pad, hi[i] - pad, m.names[jid]))
+        self._pos = pos
+        # the same guards as arrays: one vectorised test per period (the loop's budget is a fraction of a ms)
+        self._pos_index = np.array([p[0] for p in pos], dtype=np.intp)
+        self._pos_lo = np.array([p[1] for p in pos], dtype=float)
+        self._pos_hi = np.array([p[2] for p in pos], dtype=float)
         self.reset()
 
     def reset(self) -> None:
@@ -70,17 +76,19 @@ class SafetyLayer:
 
     # -- checks ----------------------------------------------------------------------------------------
     def _check_state(self, now: float, stamp: float, seq, q, v) -> str | None:
-        if not (np.all(np.isfinite(q)) and np.all(np.isfinite(v))):
+        if not (np.isfinite(q).all() and np.isfinite(v).all()):
             return "the measured state is not finite"
         if now - stamp > self.max_age:
             return f"the state is {1e3 * (now - stamp):.1f} ms old (at most {1e3 * self.max_age:.1f} ms)"
         if self._last_seq is not None and seq is not None and seq <= self._last_seq:
             return f"the state's sequence number {seq} is not new (last {self._last_seq})"
-        for i, lo, hi, name in self._pos:
-            if not lo <= q[i] <= hi:
-                return f"joint {name!r} at {q[i]:.4f} is outside its guarded range [{lo:.4f}, {hi:.4f}]"
+        qi = q[self._pos_index]
+        outside = (qi < self._pos_lo) | (qi > self._pos_hi)
+        if outside.any():
+            i, lo, hi, name = self._pos[int(np.argmax(outside))]
+            return f"joint {name!r} at {q[i]:.4f} is outside its guarded range [{lo:.4f}, {hi:.4f}]"
         over = np.abs(v) > self.velocity_limit
-        if np.any(over):
+        if over.any():
             j = int(np.argmax(over))
             return (f"joint {self.robot.dof_names[j]!r} moves at {abs(v[j]):.3f}, over its guard "
                     f"{self.velocity_limit[j]:.3f}")
@@ -109,10 +117,10 @@ class SafetyLayer:
         return self._shape(np.asarray(tau, dtype=float))
 
     def _shape(self, tau: np.ndarray) -> np.ndarray:
-        step = self.torque_rate * self.dt
-        out = np.clip(tau, self._last_tau - step, self._last_tau + step)
-        out = np.clip(out, -self.torque_limit, self.torque_limit)
-        if not np.array_equal(out, tau):
+        step = self._step
+        out = np.minimum(np.maximum(tau, self._last_tau - step), self._last_tau + step)
+        np.minimum(np.maximum(out, self._neg_limit, out=out), self.torque_limit, out=out)
+        if (out != tau).any():
             self.clamped += 1
         self._last_tau = out
         return out

@@ -3,8 +3,9 @@ process, speaking :mod:`hybridctl.live.wire` over UDP on 127.0.0.1.
 
 Every period k (absolute deadlines t0 + k·dt on the monotonic clock) it sends its state to the controller that
 said hello, waits up to ``reply`` × dt from that send for the torque answering that state, and steps the plant
-over dt with it. A stall of its own process longer than a period does not make it run a backlog of periods: the
-clock goes on (``overruns`` counts the periods skipped). A
+over dt with it. A stall of its own process longer than a period does not shift its clock: the periods it missed
+are stepped at once under the torque it held, and no state is sent for them (a real arm moves on whatever its
+controller's process does; ``overruns`` counts those periods). A
 late command keeps the last torque for that period (counted); after ``watchdog`` periods in a row without a
 timely command it brakes, as a real arm's controller does: its gravity held and the motion damped (``−D v``)
 until the arm is at rest, then the joints locked, with the reason in every state it sends from then on. A stop
@@ -18,6 +19,7 @@ number, a wrong arm) are dropped and counted, never acted on.
 from __future__ import annotations
 
 import gc
+import select
 import socket
 import time
 
@@ -132,6 +134,17 @@ class VirtualRobot:
         return q, v
 
     # -- the clock -------------------------------------------------------------------------------------
+    def _advance(self, k: int) -> None:
+        """The arm over period k under the torque it holds (or its brake)."""
+        if self.status != wire.RUNNING:
+            self._braking()
+        if self.status != wire.BRAKED:  # braked: the joints are held, nothing moves
+            self.plant.step(self.plant.limit(self.tau), k * self.dt, self.dt, None)
+        if self.plant.diverged():
+            self._brake(5)
+            self.plant.reset(self._history[-1][0], np.zeros(self.nv))
+        self._history = self._history[1:] + [(self.plant.q.copy(), self.plant.v.copy())]
+
     def serve(self, duration: float | None = None) -> dict:
         """Serve until ``duration`` [s] of wall time (None: until interrupted); returns the counters."""
         from .loop import realtime_restore, realtime_setup
@@ -154,10 +167,12 @@ class VirtualRobot:
                                                 reason=self.reason, late=self.late, dropped=self.dropped),
                                      self.client)
                     answer, until = None, time.monotonic() + reply  # the command's budget runs from the state's send
-                    while answer is None and time.monotonic() < until:
+                    while answer is None:
+                        left = until - time.monotonic()
+                        if left <= 0:
+                            break
+                        select.select((self.sock,), (), (), left)  # wakes when a packet arrives
                         answer = self._drain(k)
-                        if answer is None:
-                            time.sleep(2e-5)
                     if self.status == wire.RUNNING:
                         if answer is not None:
                             self.tau, self.late_run = answer, 0
@@ -166,20 +181,16 @@ class VirtualRobot:
                             self.late_run += 1
                             if self.late_run >= self.watchdog:
                                 self._brake(1)
-                    if self.status != wire.RUNNING:
-                        self._braking()
-                    if self.status != wire.BRAKED:  # braked: the joints are held, nothing moves
-                        self.plant.step(self.plant.limit(self.tau), k * dt, dt, None)
-                    if self.plant.diverged():
-                        self._brake(5)
-                        self.plant.reset(self._history[-1][0], np.zeros(self.nv))
-                    self._history = self._history[1:] + [(self.plant.q.copy(), self.plant.v.copy())]
+                    self._advance(k)
                 k += 1
                 pause = t0 + k * dt - time.monotonic()
                 if pause > 0:
                     time.sleep(pause)
-                elif pause < -dt:  # a stall of this process: the clock goes on, no backlog of periods is run
+                elif pause < -dt:  # a stall of this process: the arm moved on meanwhile, under the torque it held
                     skipped = int(-pause / dt)
+                    if self.client is not None:
+                        for i in range(skipped):
+                            self._advance(k + i)
                     self.overruns += skipped
                     k += skipped
         except KeyboardInterrupt:  # Ctrl-C ends the service; its counters are still reported

@@ -68,8 +68,17 @@ def test_every_fault_starts_the_stop_sequence_and_never_lets_the_controller_back
         tau[3] = np.inf
     out = layer.filter(1e-3, q, v, tau, **kw)
     assert layer.fault is not None and re.search(match, layer.fault), layer.fault
-    if fault != "nan_state":
-        np.testing.assert_allclose(out, np.clip(-layer.damping * v, -layer.torque_limit, layer.torque_limit))
+    if fault != "nan_state":  # the controlled stop: computed torque on the nominal model towards q + τ v
+        import pinocchio as pin
+
+        m = panda.model
+        q_stop = np.clip(q + 0.05 * v, m.lowerPositionLimit, m.upperPositionLimit)
+        a = (q_stop - q) / 0.05 ** 2 - 2 * v / 0.05
+        d = m.createData()  # M0 a + h0 from crba and the nonlinear effects: another path than RNEA's
+        M0 = pin.crba(m, d, q)
+        M0 = np.triu(M0) + np.triu(M0, 1).T
+        hold = M0 @ a + pin.nonLinearEffects(m, d, q, v)
+        np.testing.assert_allclose(out, np.clip(hold, -layer.torque_limit, layer.torque_limit))
     later = layer.filter(0.5, np.array(panda.q_home), np.full(panda.nv, 0.1), np.full(panda.nv, 0.5), seq=9)
     np.testing.assert_array_equal(later, 0.0)  # after stop_time: zero torque, never the controller's again
     assert layer.stopped
@@ -130,10 +139,13 @@ def test_a_live_run_tracks_close_to_the_offline_simulation(two_link_exp):
     # SCHED_FIFO and pinning end with the loop: a process that kept them starved what it started next (the
     # browser tests after this file hung behind a real-time chromium)
     assert (os.sched_getscheduler(0), os.sched_getaffinity(0)) == (policy, cpus)
-    offline = exp.run(exp.controller("ctc"), progress=False)
+    twin = exp.replace(v0=np.zeros(exp.nominal.nv), disturbance=None)  # as the virtual robot: at rest, undisturbed
+    offline = twin.run(twin.controller("ctc"), progress=False)
     assert len(result.t) == len(offline.t)
     assert max(result.l2()) <= 1.5 * max(offline.l2()), (result.l2(), offline.l2(), timing)
     assert timing["periods"] == 1000 and timing["compute"]["p99.9"] < 1e-3
+    # the update and the loop's own overhead, apart: they add up to the compute time, period by period
+    assert 0 < timing["controller"]["p50"] < timing["compute"]["p50"] and timing["overhead"]["p50"] > 0
     assert result.meta["live"]["timing"]["realtime"]["gc"] == "frozen and disabled"
 
 
@@ -161,6 +173,47 @@ def test_a_killed_robot_stops_the_loop_with_a_clear_error_and_the_record(two_lin
     assert exc.value.reason == "silent"
     assert os.sched_getscheduler(0) == os.SCHED_OTHER  # restored after a fault too
     assert 250 <= len(exc.value.result.t) <= 400 and np.all(np.isfinite(exc.value.result.q))
+
+
+def test_the_virtual_arm_moves_on_while_its_process_is_stalled():
+    """A stall of the virtual robot's own process (SIGSTOP for 40 ms) does not pause its arm: the periods it missed
+    are stepped under the torque it held, so state k is the arm after k periods, as an offline simulation of the
+    same plant steps it. (Before, the clock jumped on and the arm stood still: state k was the arm after k − 40.)"""
+    exp = hc.Experiment.from_preset(hc.presets["two_link"], 0)
+    nv = exp.nominal.nv
+    proc, address = _serve("--robot", "two_link", "--watchdog", "1000")
+    try:
+        robot = UDPRobot(address, exp.nominal.nq, nv)
+        robot.connect()
+        states, stalled = [], False
+        while True:
+            s = robot.read(2.0)
+            robot.send(s["seq"], np.zeros(nv))  # the arm falls under zero torque
+            states.append(s)
+            if not stalled and s["seq"] >= 100:
+                os.kill(proc.pid, signal.SIGSTOP)
+                time.sleep(0.04)
+                os.kill(proc.pid, signal.SIGCONT)
+                stalled = True
+            if s["seq"] >= 300:
+                break
+        robot.close()
+    finally:
+        _stop(proc)
+    out = proc.stdout.read()
+    assert int(re.search(r"(\d+) periods stepped after a stall", out).group(1)) >= 30, out
+    assert max(b["seq"] - a["seq"] for a, b in zip(states, states[1:])) >= 30  # no states during the stall
+    plant = exp.make_plant()  # the virtual robot's own arm, offline: k steps of zero torque from rest
+    plant.reset(exp.q0, np.zeros(nv))
+    offline = [plant.q.copy()]
+    for k in range(states[-1]["seq"] - states[0]["seq"] + 5):
+        plant.step(plant.limit(np.zeros(nv)), k * 1e-3, 1e-3, None)
+        offline.append(plant.q.copy())
+    # the first state read may not be the first sent (only the newest waiting state is read): find its period
+    first = next(j for j in range(5) if np.allclose(states[0]["q"], offline[j], atol=1e-12, rtol=0))
+    for s in states:
+        np.testing.assert_allclose(s["q"], offline[first + s["seq"] - states[0]["seq"]], atol=1e-9,
+                                   err_msg=f"state {s['seq']}")
 
 
 def test_a_silent_controller_makes_the_robot_brake_within_its_watchdog(two_link_exp):
@@ -210,6 +263,34 @@ def test_a_slow_controller_has_its_misses_counted_and_the_safety_layer_stops_the
         _stop(proc)
     assert exc.value.reason == "safety" and exc.value.timing["missed"] > 10
     assert exc.value.result.meta["live"]["safety"]["fault"].startswith("11 missed deadlines")
+
+
+def test_a_fault_stops_the_arm_at_rest_and_the_controller_is_out_of_the_loop(two_link_exp):
+    """The controller returns NaN from period 300: the safety layer's controlled stop (computed torque to rest on
+    the nominal model) brings the perturbed UR5 to rest within its stop time, without calling the controller
+    again; the record ends on the last state received. (A damping-only stop let the arm fall while it was damped:
+    not at rest after the whole stop time; and the record's last state was a row never written.)"""
+    exp = two_link_exp
+    proc, address = _serve("--robot", "ur5")
+    controller = exp.controller("ctc")
+    update, calls = controller.update, [0]
+
+    def failing(*a):
+        calls[0] += 1
+        return update(*a) if calls[0] < 300 else np.full(exp.nominal.nv, np.nan)
+
+    controller.update = failing
+    robot = UDPRobot(address, exp.nominal.nq, exp.nominal.nv)
+    try:
+        with pytest.raises(LiveError, match="torque is not finite") as exc:
+            run_live(robot, controller, exp.reference, exp.T, log=lambda *a: None)
+    finally:
+        robot.close()
+        _stop(proc)
+    safety = exc.value.result.meta["live"]["safety"]
+    assert safety["stop_took"] < safety["stop_time"], safety  # at rest before the stop's time ran out
+    assert np.max(np.abs(exc.value.result.v[-1])) < safety["rest_velocity"]
+    assert calls[0] == 300  # the faulty controller was not called after its fault
 
 
 def test_foreign_and_malformed_packets_are_dropped_and_counted(two_link_exp):

@@ -10,9 +10,9 @@ next; a reply after D_k is a missed deadline, and more than ``max_misses`` in a 
 It records the same :class:`~hybridctl.SimResult` as a simulation (plots, ``replay`` and meshcat work on a live
 run; the record ends where the run ended, whatever stopped it) and, per period, the compute time (state in to
 torque out; of it, the controller's update, and the rest, the loop's own overhead), the period between states,
-and the lateness against D_k, with p50, p99, p99.9 and max (:func:`timing_summary`). The garbage collector is frozen and disabled for the loop; CPU pinning
-(``sched_setaffinity``) and real-time priority (``SCHED_FIFO``) are asked for and the record says which the
-system granted.
+and the lateness against D_k, with p50, p99, p99.9 and max (:func:`timing_summary`). The garbage collector is
+frozen and disabled for the loop; CPU pinning (``sched_setaffinity``) and real-time priority (``SCHED_FIFO``) are
+asked for and the record says which the system granted.
 """
 
 from __future__ import annotations
@@ -208,6 +208,7 @@ class _Run:
         self.compute, self.period, self.lateness, self.controller_time = (np.full(N + 1, np.nan) for _ in range(4))
         self.missed = self.run_of_misses = self.skipped = 0
         self.k_done = 0
+        self.k_state = -1  # the last period whose state (and reference) the log holds
         self.t_first = self.prev = None
         self.seq0 = None
 
@@ -243,13 +244,18 @@ class _Run:
         else:
             q_d, v_d, a_d = _loop.reference_at(self.reference, t, self.nominal.nq, self.nominal.nv)
             lg.q_d[k], lg.v_d[k], lg.a_d[k] = q_d, v_d, a_d
+        self.k_state = k
         if k == self.N:
             self.k_done = self.N
             return None
-        t_in = time.monotonic()
-        tau_cmd = np.asarray(self.controller.update(t, q, v, q_d, v_d, a_d), dtype=float)
-        self.controller_time[k] = time.monotonic() - t_in
         layer = self.layer
+        if layer is not None and layer.fault is not None:  # after a fault the controller is out of the loop
+            tau_cmd = np.zeros(self.nominal.nv)
+            self.controller_time[k] = 0.0
+        else:
+            t_in = time.monotonic()
+            tau_cmd = np.asarray(self.controller.update(t, q, v, q_d, v_d, a_d), dtype=float)
+            self.controller_time[k] = time.monotonic() - t_in
         tau = tau_cmd if layer is None else layer.filter(t, q, v, tau_cmd, now=time.monotonic(), stamp=now,
                                                           seq=state["seq"])
         self.robot.send(state["seq"], tau)
@@ -272,17 +278,23 @@ class _Run:
         return None
 
     def record(self, controller, T: float, stop, granted: dict, meta):
-        k = self.k_done
-        timing = timing_summary(self.compute[:k], self.period[:k], self.lateness[:k], self.missed, k,
-                                controller=self.controller_time[:k])
+        """The SimResult up to the last state received (its torques between the states; the command that answered
+        the last state, which no state followed, is kept in ``meta["live"]["last_command"]``), or None when no
+        state came; and the timing of the periods run."""
+        k, n = self.k_state, self.k_done
+        timing = timing_summary(self.compute[:n], self.period[:n], self.lateness[:n], self.missed, n,
+                                controller=self.controller_time[:n])
         timing["realtime"] = granted
         timing["dropped_by_loop"] = getattr(self.robot, "dropped", 0)
         timing["stale_states"] = getattr(self.robot, "stale", 0)
         timing["skipped_by_robot"] = self.skipped
+        if k < 0:
+            return None, timing
         nv = self.nominal.nv
-        live = {"timing": timing, "stop": stop and stop[1], "safety": self.layer.describe() if self.layer else None}
+        live = {"timing": timing, "stop": stop and stop[1], "safety": self.layer.describe() if self.layer else None,
+                "last_command": self.log.tau[k].tolist() if n > k and k < self.N else None}
         info = _loop.run_metadata(self.nominal, _LivePlant(self.robot, self.layer), controller, self.reference, None,
-                                  self.dt, T, self.log, k, float(np.nansum(self.period[:k]) + self.dt),
+                                  self.dt, T, self.log, k, float(np.nansum(self.period[:n]) + self.dt),
                                   {"live": live, **(meta or {})})
         result = self.log.result(k, self.nominal.model, saturation={
             "count": np.zeros(nv, dtype=int), "max_excess": np.zeros(nv), "limits": np.full(nv, np.inf)}, meta=info)
@@ -290,13 +302,14 @@ class _Run:
 
 
 def run_live(robot, controller, reference, T: float, *, dt: float = 1e-3, safety=True, budget: float = 0.5,
-             max_misses: int = 20, first_timeout: float = 5.0, silent_periods: int = 50, realtime: bool = True,
+             max_misses: int = 5, first_timeout: float = 5.0, silent_periods: int = 50, realtime: bool = True,
              cpu: int | None = None, meta=None, log=print):
     """Drive ``robot`` with ``controller`` on ``reference`` for ``T`` seconds (module docstring).
 
     Returns ``(SimResult, timing)``. Raises :class:`~hybridctl.errors.LiveError` on a fault (the robot silent for
     ``silent_periods`` periods, the robot braked, the safety layer tripped, more than ``max_misses`` missed
-    deadlines in a row), with ``.result`` and ``.timing`` up to the stop; a KeyboardInterrupt stops the arm through
+    deadlines in a row: fewer than a robot's own watchdog allows, the virtual robot's default 10, so the loop stops
+    the arm itself first), with ``.result`` and ``.timing`` up to the stop; a KeyboardInterrupt stops the arm through
     the safety layer and is raised with ``.result`` and ``.timing`` set on it.
     """
     from ..models import as_robot_model

@@ -8,10 +8,20 @@ Per period, on the measured state and the controller's torque:
 * the torque is finite, clamped to ``torque_fraction`` of the effort limit, and its change per period to
   ``torque_rate`` [N·m/s] × dt (a step of the command is spread over periods, not passed on).
 
-Any violation is a fault: the layer records why and switches to its stop sequence, damping torque
-``−D v`` (``D = damping`` × the joint's effort limit per rad/s, clamped like any torque) for ``stop_time``
-seconds or until the arm is at rest, then zero torque. It never returns the controller's torque again after a
-fault. Tested on its own (tests/test_live.py) and on by default in :func:`hybridctl.live.run_live`.
+Any violation is a fault: the layer records why and switches to its stop sequence, a controlled stop (as a
+category-1 stop of IEC 60204-1: decelerate under power, then hand the arm to its brakes). Its torque is computed
+torque on the nominal model towards the point where the arm would come to rest::
+
+    τ = M0(q) a + h0(q, v) = RNEA0(q, v, a),   a = ω² (q_stop − q) − 2 ω v,   ω = 1 / stop_tau,
+
+with ``q_stop = q_f + stop_tau · v_f`` (q_f, v_f: the first state after the fault; inside the joint limits): on the
+nominal model every joint is critically damped, apart from the others, and its speed decays as
+``v_f · exp(−t / stop_tau)`` without reversing; the position term holds the arm where the model is off (damping
+alone lets it drift, gravity left out lets it fall). The discrete step is stable while ``dt < stop_tau``. The
+torque is clamped like any; the stop lasts until the arm is at rest (every joint below ``rest_velocity``) or for
+``stop_time`` seconds, then the torque is zero and :func:`~hybridctl.live.run_live` asks the robot to brake. It
+never returns the controller's torque again after a fault. Tested on its own (tests/test_live.py) and on by default
+in :func:`hybridctl.live.run_live`.
 """
 
 from __future__ import annotations
@@ -30,7 +40,7 @@ class SafetyLayer:
 
     def __init__(self, model, dt: float, *, torque_fraction: float = 1.0, torque_rate: float | None = None,
                  position_margin: float = 0.02, velocity_fraction: float = 0.95, max_age: float | None = None,
-                 damping: float = 0.05, stop_time: float = 0.5, rest_velocity: float = 1e-3):
+                 stop_tau: float = 0.05, stop_time: float = 0.5, rest_velocity: float = 0.01):
         robot = as_robot_model(model)
         self.robot, self.dt = robot, positive(dt, "dt")
         m = robot.model
@@ -48,7 +58,13 @@ class SafetyLayer:
             np.isfinite(vmax) & (vmax > 0), vmax, np.inf)
         self._step, self._neg_limit = self.torque_rate * self.dt, -self.torque_limit
         self.max_age = 3 * self.dt if max_age is None else positive(max_age, "max_age")
-        self.damping = positive(damping, "damping") * np.where(np.isfinite(eff), eff, 10.0)
+        self.stop_tau = positive(stop_tau, "stop_tau")
+        if self.stop_tau <= self.dt:
+            raise ParameterError(f"stop_tau must exceed the period dt = {self.dt:g} s (the damped stop is a "
+                                 f"discrete step), got {stop_tau!r}")
+        self._q_lo = np.where(np.isfinite(lo := np.asarray(m.lowerPositionLimit)), lo, -np.inf)
+        self._q_hi = np.where(np.isfinite(hi := np.asarray(m.upperPositionLimit)), hi, np.inf)
+        self._data = m.createData()
         self.stop_time = positive(stop_time, "stop_time", allow_zero=True)
         self.rest_velocity = positive(rest_velocity, "rest_velocity")
         pos = []  # (q index, lo, hi, joint name) with the margin applied
@@ -70,6 +86,8 @@ class SafetyLayer:
         self.fault: str | None = None
         self.fault_time: float | None = None
         self.stopped = False
+        self.stopped_time: float | None = None
+        self._fault_q = None
         self._last_tau = np.zeros(self.robot.nv)
         self._last_seq = None
         self.clamped = 0
@@ -98,6 +116,7 @@ class SafetyLayer:
         """Record the fault (the first one counts) and start the stop sequence."""
         if self.fault is None:
             self.fault, self.fault_time = reason, float(t)
+            self._fault_q = None  # q_stop is set at the first state after the fault
 
     # -- per period ------------------------------------------------------------------------------------
     def filter(self, t: float, q, v, tau, *, now: float | None = None, stamp: float | None = None,
@@ -113,7 +132,7 @@ class SafetyLayer:
                 self.trip(why, t)
         self._last_seq = seq if seq is not None else self._last_seq
         if self.fault is not None:
-            return self._stop(t, v)
+            return self._stop(t, q, v)
         return self._shape(np.asarray(tau, dtype=float))
 
     def _shape(self, tau: np.ndarray) -> np.ndarray:
@@ -125,23 +144,46 @@ class SafetyLayer:
         self._last_tau = out
         return out
 
-    def _stop(self, t: float, v: np.ndarray) -> np.ndarray:
-        """Damping, then zero (module docstring)."""
+    def _stop(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The controlled stop (module docstring): ``G0(q) − D v`` until at rest or ``stop_time``, then zero."""
+        import pinocchio as pin
+
         at_rest = bool(np.all(np.abs(v) < self.rest_velocity))
         if self.stopped or at_rest or t - self.fault_time >= self.stop_time:
-            self.stopped = True
+            if not self.stopped:
+                self.stopped, self.stopped_time = True, float(t)
+            out = np.zeros_like(v)
+        elif not (np.isfinite(q).all() and np.isfinite(v).all()):  # nothing to hold a state that is not finite by
             out = np.zeros_like(v)
         else:
-            out = np.clip(-self.damping * v, -self.torque_limit, self.torque_limit)
+            m, w = self.robot.model, 1.0 / self.stop_tau
+            if self._fault_q is None:
+                if self.robot.nq == self.robot.nv:
+                    self._fault_q = np.clip(q + self.stop_tau * v, self._q_lo, self._q_hi)
+                else:  # a joint whose configuration is not a vector (continuous, free-flyer): on its manifold
+                    self._fault_q = pin.integrate(m, q, self.stop_tau * v)
+            a = w * w * self._difference(q) - 2.0 * w * v
+            out = np.clip(pin.rnea(m, self._data, q, v, a), -self.torque_limit, self.torque_limit)
         self._last_tau = out
         return out
+
+    def _difference(self, q: np.ndarray) -> np.ndarray:
+        """q_stop − q in the tangent space (nv), which is q_stop − q on an arm of revolute and prismatic joints."""
+        if self.robot.nq == self.robot.nv:
+            return self._fault_q - q
+        import pinocchio as pin
+
+        return pin.difference(self.robot.model, q, self._fault_q)
 
     def describe(self) -> dict:
         lim = [None if not math.isfinite(x) else float(x) for x in self.torque_limit]
         return {"torque_limit": lim, "torque_rate": self.torque_rate.tolist(), "max_age": self.max_age,
                 "velocity_guard": [None if not math.isfinite(x) else float(x) for x in self.velocity_limit],
                 "position_guards": {name: [float(lo), float(hi)] for _, lo, hi, name in self._pos},
-                "stop_time": self.stop_time, "fault": self.fault, "fault_time": self.fault_time,
+                "stop_time": self.stop_time, "stop_tau": self.stop_tau,
+                "rest_velocity": self.rest_velocity, "fault": self.fault, "fault_time": self.fault_time,
+                "stopped_time": self.stopped_time,
+                "stop_took": None if self.stopped_time is None else self.stopped_time - self.fault_time,
                 "clamped_periods": self.clamped}
 
 

@@ -35,7 +35,7 @@ class VirtualRobot:
 
     def __init__(self, plant, dt: float = 1e-3, *, q0=None, v0=None, host: str = "127.0.0.1", port: int = 0,
                  watchdog: int = 10, reply: float = 0.6, delay: int = 0, noise_q: float = 0.0, noise_v: float = 0.0,
-                 seed: int = 0, brake_damping: float = 0.05, log=print):
+                 seed: int = 0, brake_tau: float = 0.05, log=print):
         if host not in ("127.0.0.1", "localhost", "::1"):
             raise ParameterError(f"the virtual robot serves on the loopback only, got host {host!r}")
         self.plant, self.dt = plant, positive(dt, "dt")
@@ -50,8 +50,10 @@ class VirtualRobot:
         self.noise_q, self.noise_v = positive(noise_q, "noise_q", allow_zero=True), positive(noise_v, "noise_v",
                                                                                             allow_zero=True)
         self.rng = np.random.default_rng(seed)
-        eff = np.asarray(self.robot.effort_limit, dtype=float)
-        self.damping = positive(brake_damping, "brake_damping") * np.where(np.isfinite(eff), eff, 10.0)
+        self.brake_tau = positive(brake_tau, "brake_tau")
+        if self.brake_tau <= self.dt:
+            raise ParameterError(f"brake_tau must exceed the period dt = {self.dt:g} s, got {brake_tau!r}")
+        self.damping = np.zeros(self.nv)  # set when the brake starts, from the arm's M there
         self.log = log
         q0 = np.asarray(self.robot.q_home if q0 is None else q0, dtype=float)
         v0 = np.zeros(self.nv) if v0 is None else np.asarray(v0, dtype=float)
@@ -101,14 +103,18 @@ class VirtualRobot:
 
     def _brake(self, reason: int) -> None:
         if self.status == wire.RUNNING:
+            import pinocchio as pin
+
             self.status, self.reason = wire.BRAKING, reason
+            self.damping = np.diag(pin.crba(self.robot.model, self._data, self.plant.q)).copy() / self.brake_tau
             self.log(f"virtual robot: braking ({wire.REASONS.get(reason, reason)})")
 
     def _braking(self) -> None:
-        """The brake: gravity held and the motion damped (−D v) until the arm is at rest, then the joints locked;
-        a session that said hello meanwhile gets the arm back there."""
+        """The brake: gravity held and the motion damped, ``G(q) − D v`` with ``D_jj = M_jj / brake_tau`` (each
+        joint's speed decays with the time constant ``brake_tau``), until every joint is below 0.01 rad/s, then the
+        joints locked; a session that said hello meanwhile gets the arm back there."""
         v_now = self.plant.v
-        if self.status == wire.BRAKING and np.all(np.abs(v_now) < 1e-3):
+        if self.status == wire.BRAKING and np.all(np.abs(v_now) < 0.01):
             self.status = wire.BRAKED
             self.plant.reset(self.plant.q, np.zeros(self.nv))
             self.log(f"virtual robot: braked ({wire.REASONS.get(self.reason, self.reason)})")

@@ -243,10 +243,10 @@ def _run_connected(address: str, exp, ctrl, preset, controller: str, out, meta: 
         summary.update({"robot": preset.name, "controller": controller, "duration": exp.T, "plant": "live",
                         "address": robot.address, "stopped": None if stopped is None else str(stopped)})
         if out is not None:  # the record is kept whatever stopped the run
-            out = Path(out)
-            r.save(out / "run.npz")
-            write_json(out / "summary.json", summary, what="the run summary", default=str)
-            write_json(out / "timing.json", timing, what="the loop's timing", default=str)
+            r.save(Path(out) / "run.npz")
+            write_json(Path(out) / "summary.json", summary, what="the run summary", default=str)
+    if out is not None and timing is not None:  # the timing too, even of a run that no state reached
+        write_json(Path(out) / "timing.json", timing, what="the loop's timing", default=str)
     if stopped is not None:
         raise stopped
     log(f"{preset.name} / {controller} on {robot.address}: L2 = "

@@ -346,5 +346,9 @@ def test_run_connect_writes_the_record_and_ctrl_c_stops_the_arm_and_keeps_it(tmp
         assert 0 < len(r.t) < 30001
         summary = json.loads((out / "summary.json").read_text())
         assert "interrupted" in summary["stopped"]
+        # the stop is part of the record: it ends with the arm at rest, before the stop's time ran out
+        safety = r.meta["live"]["safety"]
+        assert safety["fault"] == "interrupted (Ctrl-C)" and safety["stop_took"] < safety["stop_time"], safety
+        assert np.max(np.abs(r.v[-1])) < safety["rest_velocity"]
     finally:
         _stop(proc)

@@ -5,7 +5,7 @@
                       wait (absolute deadlines, the same record as a simulation, per-period timing);
                       :class:`UDPRobot`
 ``safety``            :class:`SafetyLayer`: torque and torque-rate limits, position and velocity guards, a fresh
-                      state, and the stop sequence (damping, then zero) on any fault
+                      state, and the stop sequence (a controlled stop to rest, then zero) on any fault
 ``virtual``           :class:`VirtualRobot`, :func:`serve_robot` (``hybridctl serve-robot``): an arm stepped in
                       wall-clock time in its own process, with a watchdog, measurement delay and noise
 ``wire``              the UDP protocol of the virtual robot: state out, torque in, hello and stop

@@ -42,7 +42,8 @@ class Robot(Protocol):
 
     def connect(self) -> None: ...
 
-    def read(self, timeout: float) -> dict: ...  # {"seq", "t", "q", "v", "status", "reason", "late", "dropped"}
+    def read(self, timeout: float) -> dict: ...  # {"seq", "t", "q", "v", "status", "reason", "late", "dropped"},
+    # and "stale": how many older states it passed over (optional)
 
     def send(self, seq: int, tau: np.ndarray) -> None: ...
 
@@ -71,10 +72,11 @@ class UDPRobot:
         """The newest state from the robot (states queued while this process was held up are counted as stale:
         only the newest counts); LiveError(reason="silent") when none comes within ``timeout`` [s]."""
         deadline = time.monotonic() + timeout
+        stale0 = self.stale
         while True:
             msg = self._newest()
             if msg is not None:
-                return {"seq": msg[1], "recv": time.monotonic(), **msg[2]}
+                return {"seq": msg[1], "recv": time.monotonic(), "stale": self.stale - stale0, **msg[2]}
             left = deadline - time.monotonic()
             if left <= 0:
                 raise LiveError(f"the robot at {self.address} sent no state for {1e3 * timeout:.0f} ms: it stopped "
@@ -218,22 +220,23 @@ class _Run:
             self.seq0 = state["seq"]
         return min(state["seq"] - self.seq0, self.N)
 
-    def _fill(self, k: int) -> None:
-        """Periods the robot skipped (a stall of its own) before period k: the last recorded values, held."""
+    def _fill(self, k: int, passed: int) -> None:
+        """Periods without a state answered before period k (``passed`` of them read too late by this loop, the
+        others skipped by the robot, a stall of its own): the last recorded values, held."""
         lg, last = self.log, self.k_done - 1
         for i in range(last + 1, k):
             lg.q[i], lg.v[i] = lg.q[last], lg.v[last]
             lg.q_d[i], lg.v_d[i], lg.a_d[i] = lg.q_d[last], lg.v_d[last], lg.a_d[last]
             lg.tau[i], lg.tau_cmd[i] = lg.tau[last], lg.tau_cmd[last]
-        self.skipped += max(0, k - last - 1)
+        self.skipped += max(0, k - last - 1 - passed)
 
     def step(self, k: int, state: dict):
         """Period k on ``state``; returns (reason, message) when the run must stop, else None."""
-        now = state["recv"]
+        now, passed = state["recv"], state.get("stale", 0)
         if self.t_first is None:
             self.t_first = now
         elif k > self.k_done:
-            self._fill(k)
+            self._fill(k, passed)
         if state["status"] != wire.RUNNING:
             return "robot braked", f"the robot brakes: {wire.REASONS.get(state['reason'], state['reason'])}"
         t, q, v = k * self.dt, state["q"], state["v"]
@@ -265,9 +268,9 @@ class _Run:
         self.period[k] = np.nan if self.prev is None else now - self.prev
         self.prev = now
         self.lateness[k] = sent - (self.t_first + k * self.dt + self.budget * self.dt)
-        if self.lateness[k] > 0:
-            self.missed += 1
-            self.run_of_misses += 1
+        if self.lateness[k] > 0 or passed:  # passed: states read too late to answer, periods without a command
+            self.missed += passed + (self.lateness[k] > 0)
+            self.run_of_misses += passed + (self.lateness[k] > 0)
             if self.run_of_misses > self.max_misses and layer is not None:
                 layer.trip(f"{self.run_of_misses} missed deadlines in a row (more than {self.max_misses})", t)
         else:
@@ -331,20 +334,19 @@ def run_live(robot, controller, reference, T: float, *, dt: float = 1e-3, safety
         granted = realtime_setup(cpu)
     robot.connect()
     stop, interrupted = None, False
+    silent = silent_periods * dt
     try:
         state = _ready(robot, first_timeout)
         log(f"live: driving {getattr(robot, 'address', robot)} for {N} periods at {1 / dt:g} Hz")
-        while True:
-            k = run.index(state)
-            stop = run.step(k, state)
-            if stop is not None or k >= N:
-                break
-            state = robot.read(silent_periods * dt)
-    except KeyboardInterrupt:
+        stop = _drive(run, robot, state, N, silent)
+    except KeyboardInterrupt:  # Ctrl-C: the safety layer's stop, in the loop and in the record
         interrupted, stop = True, ("interrupted", "interrupted (Ctrl-C)")
         if layer is not None:
-            layer.trip("interrupted (Ctrl-C)", run.k_done * dt)
-            _stop_through(robot, layer, dt)
+            layer.trip("interrupted (Ctrl-C)", run.k_state * dt)
+            try:
+                _drive(run, robot, robot.read(silent), N, silent)
+            except (KeyboardInterrupt, LiveError):  # a second Ctrl-C, or the robot gone: its own brake
+                pass
     except LiveError as exc:
         stop = (exc.reason, str(exc))
     finally:
@@ -368,6 +370,16 @@ def run_live(robot, controller, reference, T: float, *, dt: float = 1e-3, safety
     log(f"live run: {N} periods, compute p99.9 {1e3 * timing['compute']['p99.9']:.3f} ms, missed deadlines "
         f"{run.missed} ({100 * timing['missed_fraction']:.2f} %)")
     return result, timing
+
+
+def _drive(run, robot, state: dict, N: int, silent: float):
+    """Periods from ``state`` on until the run ends (None) or stops ((reason, message))."""
+    while True:
+        k = run.index(state)
+        stop = run.step(k, state)
+        if stop is not None or k >= N:
+            return stop
+        state = robot.read(silent)
 
 
 def _ready(robot, timeout: float) -> dict:

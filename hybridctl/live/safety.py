@@ -35,6 +35,29 @@ from ..errors import ParameterError
 from ..models import as_robot_model
 
 
+class ControlledStop:
+    """Computed torque on ``model`` bringing the arm from (q_f, v_f) to rest at ``q_f + tau · v_f`` (inside the
+    joint limits), each joint critically damped on its own with the time constant ``tau`` (module docstring):
+    ``torque(q, v) = RNEA(q, v, ω² (q_stop − q) − 2 ω v)``, ω = 1/tau."""
+
+    def __init__(self, model, q_f, v_f, tau: float):
+        import pinocchio as pin
+
+        self.model, self.data, self.w = model, model.createData(), 1.0 / float(tau)
+        q_f, v_f = np.asarray(q_f, dtype=float), np.asarray(v_f, dtype=float)
+        self.vector = model.nq == model.nv
+        if self.vector:
+            self.q_stop = np.clip(q_f + tau * v_f, model.lowerPositionLimit, model.upperPositionLimit)
+        else:  # a joint whose configuration is not a vector (continuous, free-flyer): on its manifold
+            self.q_stop = pin.integrate(model, q_f, tau * v_f)
+
+    def torque(self, q, v) -> np.ndarray:
+        import pinocchio as pin
+
+        diff = self.q_stop - q if self.vector else pin.difference(self.model, q, self.q_stop)
+        return pin.rnea(self.model, self.data, q, v, self.w * self.w * diff - 2.0 * self.w * v).copy()
+
+
 class SafetyLayer:
     """Limits, guards and the stop sequence (module docstring) for the nominal arm ``model``."""
 
@@ -62,9 +85,6 @@ class SafetyLayer:
         if self.stop_tau <= self.dt:
             raise ParameterError(f"stop_tau must exceed the period dt = {self.dt:g} s (the damped stop is a "
                                  f"discrete step), got {stop_tau!r}")
-        self._q_lo = np.where(np.isfinite(lo := np.asarray(m.lowerPositionLimit)), lo, -np.inf)
-        self._q_hi = np.where(np.isfinite(hi := np.asarray(m.upperPositionLimit)), hi, np.inf)
-        self._data = m.createData()
         self.stop_time = positive(stop_time, "stop_time", allow_zero=True)
         self.rest_velocity = positive(rest_velocity, "rest_velocity")
         pos = []  # (q index, lo, hi, joint name) with the margin applied
@@ -87,7 +107,7 @@ class SafetyLayer:
         self.fault_time: float | None = None
         self.stopped = False
         self.stopped_time: float | None = None
-        self._fault_q = None
+        self._controlled = None
         self._last_tau = np.zeros(self.robot.nv)
         self._last_seq = None
         self.clamped = 0
@@ -116,7 +136,7 @@ class SafetyLayer:
         """Record the fault (the first one counts) and start the stop sequence."""
         if self.fault is None:
             self.fault, self.fault_time = reason, float(t)
-            self._fault_q = None  # q_stop is set at the first state after the fault
+            self._controlled = None  # set at the first state after the fault
 
     # -- per period ------------------------------------------------------------------------------------
     def filter(self, t: float, q, v, tau, *, now: float | None = None, stamp: float | None = None,
@@ -145,9 +165,7 @@ class SafetyLayer:
         return out
 
     def _stop(self, t: float, q: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """The controlled stop (module docstring): ``G0(q) − D v`` until at rest or ``stop_time``, then zero."""
-        import pinocchio as pin
-
+        """The controlled stop (module docstring) until at rest or ``stop_time``, then zero."""
         at_rest = bool(np.all(np.abs(v) < self.rest_velocity))
         if self.stopped or at_rest or t - self.fault_time >= self.stop_time:
             if not self.stopped:
@@ -156,24 +174,11 @@ class SafetyLayer:
         elif not (np.isfinite(q).all() and np.isfinite(v).all()):  # nothing to hold a state that is not finite by
             out = np.zeros_like(v)
         else:
-            m, w = self.robot.model, 1.0 / self.stop_tau
-            if self._fault_q is None:
-                if self.robot.nq == self.robot.nv:
-                    self._fault_q = np.clip(q + self.stop_tau * v, self._q_lo, self._q_hi)
-                else:  # a joint whose configuration is not a vector (continuous, free-flyer): on its manifold
-                    self._fault_q = pin.integrate(m, q, self.stop_tau * v)
-            a = w * w * self._difference(q) - 2.0 * w * v
-            out = np.clip(pin.rnea(m, self._data, q, v, a), -self.torque_limit, self.torque_limit)
+            if self._controlled is None:
+                self._controlled = ControlledStop(self.robot.model, q, v, self.stop_tau)
+            out = np.clip(self._controlled.torque(q, v), -self.torque_limit, self.torque_limit)
         self._last_tau = out
         return out
-
-    def _difference(self, q: np.ndarray) -> np.ndarray:
-        """q_stop − q in the tangent space (nv), which is q_stop − q on an arm of revolute and prismatic joints."""
-        if self.robot.nq == self.robot.nv:
-            return self._fault_q - q
-        import pinocchio as pin
-
-        return pin.difference(self.robot.model, q, self._fault_q)
 
     def describe(self) -> dict:
         lim = [None if not math.isfinite(x) else float(x) for x in self.torque_limit]
@@ -187,4 +192,4 @@ class SafetyLayer:
                 "clamped_periods": self.clamped}
 
 
-__all__ = ["SafetyLayer"]
+__all__ = ["ControlledStop", "SafetyLayer"]

@@ -1,18 +1,17 @@
 """A virtual robot that behaves like hardware: an arm stepped in wall-clock time at the control rate, in its own
 process, speaking :mod:`hybridctl.live.wire` over UDP on 127.0.0.1.
 
-Every period k (absolute deadlines t0 + k·dt on the monotonic clock) it sends its state to the controller that
-said hello, waits up to ``reply`` × dt from that send for the torque answering that state, and steps the plant
-over dt with it. A stall of its own process longer than a period does not shift its clock: the periods it missed
-are stepped at once under the torque it held, and no state is sent for them (a real arm moves on whatever its
-controller's process does; ``overruns`` counts those periods). A
-late command keeps the last torque for that period (counted); after ``watchdog`` periods in a row without a
-timely command it brakes, as a real arm's controller does: its gravity held and the motion damped (``−D v``)
-until the arm is at rest, then the joints locked, with the reason in every state it sends from then on. A stop
-packet brakes it too; a new hello recovers a braked arm at rest, where it stands (as an arm's error recovery
-does). It can add what hardware
-brings: a measurement delay of whole periods, Gaussian noise on q and v, and the package's unmodelled joint
-dynamics (the plant's ``unmodelled=``). Packets it cannot read (another length, magic, version, a non-finite
+Every period k (absolute deadlines t0 + k·dt on the monotonic clock) it sends its state to the controller that said
+hello, waits up to ``reply`` × dt from that send for the torque answering that state, and steps the plant over dt
+with it. A stall of its own process longer than a period does not shift its clock: the periods it missed are
+stepped at once under the torque it held, and no state is sent for them (a real arm moves on whatever its
+controller's process does; ``overruns`` counts those periods). A late command keeps the last torque for that period
+(counted); after ``watchdog`` periods in a row without a timely command it brakes, as a real arm's controller does:
+a controlled stop on its own model (gravity held, each joint's speed decaying with ``brake_tau``) until the arm is
+at rest, then the joints locked, with the reason in every state it sends from then on. A stop packet brakes it too;
+a new hello recovers a braked arm at rest, where it stands (as an arm's error recovery does). It can add what
+hardware brings: a measurement delay of whole periods, Gaussian noise on q and v, and the package's unmodelled
+joint dynamics (the plant's ``unmodelled=``). Packets it cannot read (another length, magic, version, a non-finite
 number, a wrong arm) are dropped and counted, never acted on.
 """
 
@@ -28,6 +27,7 @@ import numpy as np
 from .._validate import count, positive
 from ..errors import ParameterError, PortInUseError
 from . import wire
+from .safety import ControlledStop
 
 
 class VirtualRobot:
@@ -53,7 +53,7 @@ class VirtualRobot:
         self.brake_tau = positive(brake_tau, "brake_tau")
         if self.brake_tau <= self.dt:
             raise ParameterError(f"brake_tau must exceed the period dt = {self.dt:g} s, got {brake_tau!r}")
-        self.damping = np.zeros(self.nv)  # set when the brake starts, from the arm's M there
+        self._stop = None  # the brake's controlled stop, set when it starts
         self.log = log
         q0 = np.asarray(self.robot.q_home if q0 is None else q0, dtype=float)
         v0 = np.zeros(self.nv) if v0 is None else np.asarray(v0, dtype=float)
@@ -103,16 +103,14 @@ class VirtualRobot:
 
     def _brake(self, reason: int) -> None:
         if self.status == wire.RUNNING:
-            import pinocchio as pin
-
             self.status, self.reason = wire.BRAKING, reason
-            self.damping = np.diag(pin.crba(self.robot.model, self._data, self.plant.q)).copy() / self.brake_tau
+            self._stop = ControlledStop(self.robot.model, self.plant.q, self.plant.v, self.brake_tau)
             self.log(f"virtual robot: braking ({wire.REASONS.get(reason, reason)})")
 
     def _braking(self) -> None:
-        """The brake: gravity held and the motion damped, ``G(q) − D v`` with ``D_jj = M_jj / brake_tau`` (each
-        joint's speed decays with the time constant ``brake_tau``), until every joint is below 0.01 rad/s, then the
-        joints locked; a session that said hello meanwhile gets the arm back there."""
+        """The brake: the arm's own controlled stop on its own model (:class:`~hybridctl.live.safety.ControlledStop`:
+        each joint's speed decays with the time constant ``brake_tau``, gravity held), until every joint is below
+        0.01 rad/s, then the joints locked; a session that said hello meanwhile gets the arm back there."""
         v_now = self.plant.v
         if self.status == wire.BRAKING and np.all(np.abs(v_now) < 0.01):
             self.status = wire.BRAKED
@@ -123,8 +121,7 @@ class VirtualRobot:
             self.tau = self._gravity(self.plant.q)
             self.log("virtual robot: recovered from the brake for a new session")
             return
-        held = np.zeros(self.nv) if self.status == wire.BRAKED else self._gravity(self.plant.q)
-        self.tau = held - (0.0 if self.status == wire.BRAKED else self.damping * v_now)
+        self.tau = np.zeros(self.nv) if self.status == wire.BRAKED else self._stop.torque(self.plant.q, v_now)
 
     def _gravity(self, q) -> np.ndarray:
         import pinocchio as pin

@@ -9,17 +9,20 @@
 ``virtual``           :class:`VirtualRobot`, :func:`serve_robot` (``hybridctl serve-robot``): an arm stepped in
                       wall-clock time in its own process, with a watchdog, measurement delay and noise
 ``wire``              the UDP protocol of the virtual robot: state out, torque in, hello and stop
+``ur_rtde``           :class:`~hybridctl.live.ur_rtde.URRTDERobot`: a Universal Robots e-series arm through
+                      ur_rtde's direct torque control (``pip install "hybridctl[ur]"``; imported on its own)
 ====================  =======================================================================================
 
 Real arms: the protocol is small enough that a vendor SDK can sit behind it (a process that reads the arm and
-writes the packets). No adapter to a vendor SDK ships yet; none has been tried on hardware here.
+writes the packets), or an adapter can be a :class:`Robot` itself, as ``ur_rtde`` is. Nothing here has been tried
+on hardware.
 """
 
 from __future__ import annotations
 
 from .loop import Robot, UDPRobot, parse_address, run_live, timing_summary
-from .safety import SafetyLayer
+from .safety import ControlledStop, SafetyLayer
 from .virtual import VirtualRobot, serve_robot
 
-__all__ = ["Robot", "UDPRobot", "run_live", "parse_address", "timing_summary", "SafetyLayer", "VirtualRobot",
-           "serve_robot"]
+__all__ = ["Robot", "UDPRobot", "run_live", "parse_address", "timing_summary", "ControlledStop", "SafetyLayer",
+           "VirtualRobot", "serve_robot"]

@@ -8,6 +8,8 @@ Run by hand, from the repository root:
     python benchmarks/publish.py --run tune        # the four tuning studies, 1 worker (~15 min)
     python benchmarks/bench_presets.py --duration 2 --write docs/results/presets.json
     python benchmarks/campaign_unmodelled.py --samples 2 --duration 1 --write docs/results/unmodelled.json
+    python benchmarks/bench_live.py --write docs/results/live.json               # 6 live runs of 30 s (~5 min)
+    python benchmarks/live_faults.py --write docs/results/live_faults.json      # the fault injections (~1 min)
     python benchmarks/publish.py --render          # rewrite every block from the files
     python benchmarks/publish.py --check           # exit 1 if a block differs from its rendering
 
@@ -522,6 +524,68 @@ def unmodelled_findings() -> str:
     ]
     return "\n".join(wrap(x).replace("\n", "\n  ") for x in lines) + "\n"
 
+
+
+# --- examples/README.md: the live loop against the virtual robot ---------------------------------------------------
+
+LIVE_TARGETS = {"compute_p999": 0.5e-3, "missed": 0.001, "ratio": 1.5}  # issue 26's, at 1 kHz
+
+
+def _ms(x: float) -> str:
+    return f"{1e3 * x:.3f}"
+
+
+@block
+def live_table() -> str:
+    d = _results.load("live")["data"]
+    lines = [f"{d['robot'].capitalize()}, {d['plant']} plant, {d['duration']:g} s per run. Compute: state in to torque "
+             "out, of it the controller's update and the loop's own overhead (compute less the update), per period; "
+             "missed: periods without a command on time (late, or a state read too late to answer); robot: the "
+             "late commands the virtual robot counted, and the periods it stepped after a stall of its own.", "",
+             "| rate [Hz] | controller | compute p50 / p99 / p99.9 / max [ms] | update p99.9 [ms] | loop overhead "
+             "p50 / p99.9 [ms] | missed | robot: late / stalled | worst-joint L2 live / offline [rad] | live ÷ "
+             "offline | run |", "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in d["rows"]:
+        t, rob = r["timing"], r["robot"]
+        c = " / ".join(_ms(t["compute"][k]) for k in ("p50", "p99", "p99.9", "max"))
+        live, off = max(r["l2_live"]), max(r["l2_offline"])
+        lines.append(f"| {r['rate']} | {r['controller']} | {c}"
+                     f" | {_ms(t['controller']['p99.9'])} | {_ms(t['overhead']['p50'])} / {_ms(t['overhead']['p99.9'])}"
+                     f" | {t['missed']} ({100 * t['missed_fraction']:.2f} %) | {rob['late']} / {rob['stalled']} | "
+                     f"{g(live, 3)} / {g(off, 3)} | {live / off:.2f} | "
+                     f"{'completed' if r['completed'] else 'stopped: ' + r['stop']} |")
+    met = []
+    for r in (r for r in d["rows"] if r["rate"] == 1000):
+        t = r["timing"]
+        ok = (r["completed"] and t["compute"]["p99.9"] <= LIVE_TARGETS["compute_p999"]
+              and t["missed_fraction"] <= LIVE_TARGETS["missed"]
+              and max(r["l2_live"]) <= LIVE_TARGETS["ratio"] * max(r["l2_offline"]))
+        met.append(f"{r['controller']} {'meets' if ok else 'misses'}")
+    rt = d["rows"][0]["realtime"]
+    lines += ["", wrap(f"At 1 kHz, against the targets (compute p99.9 ≤ 0.5 ms, missed ≤ 0.1 %, worst-joint L2 "
+                       f"within 1.5× of the offline run): {', '.join(met)} them in this run. Granted to the loop: "
+                       f"SCHED_FIFO {rt['sched_fifo']}, CPU pinning {rt['cpu']}, garbage collector {rt['gc']}."),
+              "", source("live")]
+    return "\n".join(lines) + "\n"
+
+
+@block
+def live_faults() -> str:
+    d = _results.load("live_faults")["data"]
+    lines = ["| fault (injected at t = 1 s) | stopped by | why (the record's words) | stop took [s] | fastest joint "
+             "at the end [rad/s] |", "|---|---|---|---|---|"]
+    for r in d["rows"]:
+        if r["fault"] == "silent":
+            who = f"the robot's watchdog, {r['periods_to_brake']} periods after the last command"
+            why = r["message"]
+        else:
+            who = {"safety": "the safety layer", "interrupted": "the safety layer (Ctrl-C)",
+                   "silent": "the loop (no state)", "robot braked": "the robot"}.get(r["stopped_by"], r["stopped_by"])
+            why = r["safety_fault"] or r["message"].split(": ", 1)[-1]
+        took = "—" if r.get("stop_took") is None else f"{r['stop_took']:.2f}"
+        end = "—" if r.get("end_speed") is None else g(r["end_speed"], 2)
+        lines.append(f"| {r['what']} | {who} | {why} | {took} | {end} |")
+    return "\n".join(lines) + "\n\n" + source("live_faults") + "\n"
 
 
 # --- examples/README.md and README.md: the tuning studies -------------------------------------------------------

@@ -21,7 +21,8 @@ CORE = ("hybridctl._validate", "hybridctl._version", "hybridctl.errors", "hybrid
         "hybridctl.certificate", "hybridctl._kernels", "hybridctl._loop", "hybridctl.simulation", "hybridctl.batch",
         "hybridctl.results", "hybridctl.experiment", "hybridctl.robots", "hybridctl.controllers", "hybridctl.plants")
 #: The studies wing and the faces.
-UPPER = ("hybridctl.studies", "hybridctl.live", "hybridctl.viz", "hybridctl.plots", "hybridctl.cli")
+UPPER = ("hybridctl.studies", "hybridctl.live", "hybridctl.viz", "hybridctl.plots", "hybridctl.cli",
+         "hybridctl.__main__")
 #: What may stand in the root of the package (foundation, numeric core, closed loop, robot data, faces): a new
 #: root module is a decision, made here, not by accident.
 ROOT_LIMIT = 25

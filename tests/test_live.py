@@ -147,6 +147,9 @@ def test_a_live_run_tracks_close_to_the_offline_simulation(two_link_exp):
     # the update and the loop's own overhead, apart: they add up to the compute time, period by period
     assert 0 < timing["controller"]["p50"] < timing["compute"]["p50"] and timing["overhead"]["p50"] > 0
     assert result.meta["live"]["timing"]["realtime"]["gc"] == "frozen and disabled"
+    # and per period in the record, as saved: its p99.9 is the summary's
+    compute = result.signals["live_compute"]
+    assert len(compute) == len(result.tau) and np.isclose(np.nanpercentile(compute, 99.9), timing["compute"]["p99.9"])
 
 
 def test_a_killed_robot_stops_the_loop_with_a_clear_error_and_the_record(two_link_exp):

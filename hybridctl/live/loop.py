@@ -299,6 +299,11 @@ class _Run:
         info = _loop.run_metadata(self.nominal, _LivePlant(self.robot, self.layer), controller, self.reference, None,
                                   self.dt, T, self.log, k, float(np.nansum(self.period[:n]) + self.dt),
                                   {"live": live, **(meta or {})})
+        # the per-period timing in the record too [s] (NaN where a period had no state answered), so that a stop
+        # can be read period by period: did the states stop coming (period), or did this loop stall (compute)?
+        self.log.signals.update({f"live_{name}": arr[:k].copy() for name, arr in (
+            ("compute", self.compute), ("update", self.controller_time), ("period", self.period),
+            ("lateness", self.lateness))})
         result = self.log.result(k, self.nominal.model, saturation={
             "count": np.zeros(nv, dtype=int), "max_excess": np.zeros(nv), "limits": np.full(nv, np.inf)}, meta=info)
         return result, timing

@@ -134,3 +134,11 @@ def test_broken_pipe_exits_quietly():
     assert p.returncode == 0, err.decode()
     assert err.decode().strip() == "", err.decode()
 
+
+
+def test_python_dash_m_hybridctl_is_the_command_line():
+    import subprocess
+    import sys
+
+    done = subprocess.run([sys.executable, "-m", "hybridctl", "--help"], capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and "serve-robot" in done.stdout, done.stderr

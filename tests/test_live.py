@@ -152,6 +152,27 @@ def test_a_live_run_tracks_close_to_the_offline_simulation(two_link_exp):
     assert len(compute) == len(result.tau) and np.isclose(np.nanpercentile(compute, 99.9), timing["compute"]["p99.9"])
 
 
+def test_the_virtual_robots_measurement_delay_is_the_simulators(two_link_exp):
+    """``serve-robot --delay 3``: the hybrid controller against the virtual robot tracks as the offline
+    simulation with a 3-period measurement delay does (the delay makes its worst-joint L2 about 2.7× larger, so
+    a delay of another length, or none, would not pass)."""
+    from hybridctl.plants.measurement import MeasurementModel
+
+    exp = two_link_exp
+    proc, address = _serve("--robot", "ur5", "--delay", "3")
+    try:
+        robot = UDPRobot(address, exp.nominal.nq, exp.nominal.nv)
+        result, _ = run_live(robot, exp.controller("hybrid"), exp.reference, exp.T, log=lambda *a: None)
+        robot.close()
+    finally:
+        _stop(proc)
+    twin = exp.replace(v0=np.zeros(exp.nominal.nv), disturbance=None)
+    delayed = twin.replace(measure=MeasurementModel(twin.nominal, 0.0, 0.0, 3, 0))
+    live, offline = max(result.l2()), max(delayed.run(delayed.controller("hybrid"), progress=False).l2())
+    undelayed = max(twin.run(twin.controller("hybrid"), progress=False).l2())
+    assert abs(live / offline - 1) < 0.15 and offline > 2 * undelayed, (live, offline, undelayed)
+
+
 def test_a_killed_robot_stops_the_loop_with_a_clear_error_and_the_record(two_link_exp):
     exp = two_link_exp
     proc, address = _serve("--robot", "ur5")

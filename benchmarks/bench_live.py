@@ -7,12 +7,14 @@ For each rate and controller: `hybridctl serve-robot` (the preset's default pert
 plant, no measurement delay or noise) in its own process, :func:`hybridctl.live.run_live` driving it for
 ``--duration`` seconds with its defaults (safety layer on, real-time scheduling asked for), and the offline
 simulation of the same arm, plant, reference and period from the same start (at rest on the reference's first
-point, no disturbance torque, no measurement delay: what the virtual robot does). Per row:
-the compute time (state in to torque out) p50 / p99 / p99.9 / max, of it the controller's update (p99.9) and the
-loop's own overhead (compute less the update, p50 and p99.9), the missed deadlines, the late commands the robot
-counted and the periods it stepped after a stall of its own, and the worst-joint L2 live and offline with their
-ratio. A run the robot or the safety layer stopped is a row with its reason. ``--write`` keeps it all (and the
-provenance) for ``benchmarks/publish.py``, which renders the table of examples/README.md from it.
+point, no disturbance torque, no measurement delay: what the virtual robot does). Per row: the compute time (state
+in to torque out) p50 / p99 / p99.9 / max, of it the controller's update (p99.9) and the loop's own overhead
+(compute less the update, p50 and p99.9), the missed deadlines, the late commands the robot counted and the periods
+it stepped after a stall of its own, and the worst-joint L2 live and offline with their ratio. Before each rate's
+runs, the machine's own floor: a bare SCHED_FIFO sleep loop at that rate for the same duration (no controller, no
+sockets, no simulation), its wake-up lateness and the periods over 1 and 3 ms. A run the robot or the safety layer
+stopped is a row with its reason. ``--write`` keeps it all (and the provenance) for ``benchmarks/publish.py``,
+which renders the table of examples/README.md from it.
 """
 
 from __future__ import annotations
@@ -43,6 +45,39 @@ def _serve(robot: str, plant: str, dt: float, duration: float):
     return proc, f"udp://127.0.0.1:{m.group(1)}"
 
 
+_SLEEPER = """
+import gc, json, os, sys, time
+import numpy as np
+gc.disable()
+try:
+    os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(80))
+    fifo = True
+except OSError:
+    fifo = False
+dt, n = float(sys.argv[1]), int(float(sys.argv[2]) / float(sys.argv[1]))
+late = np.empty(n)
+t0 = time.monotonic()
+for k in range(1, n + 1):
+    pause = t0 + k * dt - time.monotonic()
+    if pause > 0:
+        time.sleep(pause)
+    late[k - 1] = time.monotonic() - (t0 + k * dt)
+print(json.dumps({"sched_fifo": fifo, "p50": float(np.percentile(late, 50)), "p99": float(np.percentile(late, 99)),
+                  "p99.9": float(np.percentile(late, 99.9)), "max": float(late.max()),
+                  "over_1ms": int((late > 1e-3).sum()), "over_3ms": int((late > 3e-3).sum()), "periods": n}))
+"""
+
+
+def machine_floor(rate: int, duration: float) -> dict:
+    """What the machine alone does to a real-time loop: a bare SCHED_FIFO sleep loop at ``rate`` (no controller,
+    no sockets, no simulation) for ``duration`` s, its wake-up lateness against absolute deadlines."""
+    import json
+
+    done = subprocess.run([sys.executable, "-c", _SLEEPER, repr(1.0 / rate), repr(duration)], capture_output=True,
+                          text=True, timeout=duration + 60, check=True)
+    return {"rate": rate, **json.loads(done.stdout)}
+
+
 def _counter(pattern: str, text: str):
     m = re.search(pattern, text or "")
     return int(m.group(1)) if m else None
@@ -70,6 +105,10 @@ def one(preset, name: str, rate: int, duration: float, plant: str) -> dict:
             "robot": {"late": _counter(r"(\d+) late commands", out), "dropped": _counter(r"(\d+) packets dropped", out),
                       "stalled": _counter(r"(\d+) periods stepped", out)},
             "l2_live": r.l2().tolist(), "l2_offline": offline.l2().tolist(), "realtime": granted}
+
+
+def _ms(x: float) -> str:
+    return f"{1e3 * x:.3f}"
 
 
 def row(d: dict) -> str:
@@ -103,14 +142,19 @@ def main() -> int:
     prov = _results.provenance(_results.command_line())
     preset = hc.presets[args.robot]
     print(HEADER)
-    rows = []
+    rows, floors = [], []
     for rate in (int(r) for r in args.rates.split(",")):
+        floors.append(machine_floor(rate, args.duration))
+        f = floors[-1]
+        cells = " / ".join(_ms(f[k]) for k in ("p50", "p99", "p99.9", "max"))
+        print(f"| {rate} | (a bare SCHED_FIFO sleep loop) | wake-up lateness {cells} | | | {f['over_1ms']} periods "
+              f"over 1 ms, {f['over_3ms']} over 3 ms | | | | | |", flush=True)
         for name in (c for c in args.controllers.split(",") if c):
             rows.append(one(preset, name, rate, args.duration, args.plant))
             print(row(rows[-1]), flush=True)
     if args.write:
         _results.write(args.write, "live", {"robot": args.robot, "plant": args.plant, "duration": args.duration,
-                                            "rows": rows}, prov)
+                                            "rows": rows, "machine_floor": floors}, prov)
     return 0
 
 

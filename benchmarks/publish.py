@@ -562,9 +562,14 @@ def live_table() -> str:
               and max(r["l2_live"]) <= LIVE_TARGETS["ratio"] * max(r["l2_offline"]))
         met.append(f"{r['controller']} {'meets' if ok else 'misses'}")
     rt = d["rows"][0]["realtime"]
+    floors = "; ".join(f"at {f['rate']} Hz, woke up {_ms(f['p99.9'])} ms late at p99.9 and {_ms(f['max'])} ms at "
+                       f"most, {f['over_1ms']} of {f['periods']} periods over 1 ms and {f['over_3ms']} over 3 ms"
+                       for f in d.get("machine_floor", []))
     lines += ["", wrap(f"At 1 kHz, against the targets (compute p99.9 ≤ 0.5 ms, missed ≤ 0.1 %, worst-joint L2 "
                        f"within 1.5× of the offline run): {', '.join(met)} them in this run. Granted to the loop: "
-                       f"SCHED_FIFO {rt['sched_fifo']}, CPU pinning {rt['cpu']}, garbage collector {rt['gc']}."),
+                       f"SCHED_FIFO {rt['sched_fifo']}, CPU pinning {rt['cpu']}, garbage collector {rt['gc']}. "
+                       f"The machine's own floor, measured before each rate's runs for as long: a bare SCHED_FIFO "
+                       f"sleep loop with no controller, sockets or simulation {floors}."),
               "", source("live")]
     return "\n".join(lines) + "\n"
 

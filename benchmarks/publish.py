@@ -538,10 +538,11 @@ def _ms(x: float) -> str:
 @block
 def live_table() -> str:
     d = _results.load("live")["data"]
-    lines = [f"{d['robot'].capitalize()}, {d['plant']} plant, {d['duration']:g} s per run. Compute: state in to torque "
-             "out, of it the controller's update and the loop's own overhead (compute less the update), per period; "
-             "missed: periods without a command on time (late, or a state read too late to answer); robot: the "
-             "late commands the virtual robot counted, and the periods it stepped after a stall of its own.", "",
+    lines = [wrap(f"{d['robot'].capitalize()}, {d['plant']} plant, {d['duration']:g} s per run. Compute: state in to "
+                  "torque out, of it the controller's update and the loop's own overhead (compute less the update), "
+                  "per period; missed: periods without a command on time (late, or a state read too late to answer); "
+                  "robot: the late commands the virtual robot counted, and the periods it stepped after a stall of "
+                  "its own."), "",
              "| rate [Hz] | controller | compute p50 / p99 / p99.9 / max [ms] | update p99.9 [ms] | loop overhead "
              "p50 / p99.9 [ms] | missed | robot: late / stalled | worst-joint L2 live / offline [rad] | live ÷ "
              "offline | run |", "|---|---|---|---|---|---|---|---|---|---|"]
@@ -567,7 +568,8 @@ def live_table() -> str:
                        for f in d.get("machine_floor", []))
     lines += ["", wrap(f"At 1 kHz, against the targets (compute p99.9 ≤ 0.5 ms, missed ≤ 0.1 %, worst-joint L2 "
                        f"within 1.5× of the offline run): {', '.join(met)} them in this run. Granted to the loop: "
-                       f"SCHED_FIFO {rt['sched_fifo']}, CPU pinning {rt['cpu']}, garbage collector {rt['gc']}. "
+                       f"SCHED_FIFO priority {rt['sched_fifo']}, CPU pinning {rt['cpu'] or 'not asked for'}, "
+                       f"garbage collector {rt['gc']}. "
                        f"The machine's own floor, measured before each rate's runs for as long: a bare SCHED_FIFO "
                        f"sleep loop with no controller, sockets or simulation {floors}."),
               "", source("live")]

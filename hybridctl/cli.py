@@ -179,6 +179,10 @@ def _add_run(sub) -> None:
     _add_trajectory_argument(p, "track")
     p.add_argument("--connect", default=None, metavar="udp://HOST:PORT", help="drive a live robot (hybridctl "
                    "serve-robot, or anything that speaks its protocol) instead of simulating; writes timing.json too")
+    p.add_argument("--torque-fraction", type=_positive_float, default=None, metavar="F", help="with --connect: the "
+                   "safety layer lets through at most F times each joint's effort limit (default 1; try a low value "
+                   "first on a real arm)")
+    p.add_argument("--cpu", type=int, default=None, metavar="N", help="with --connect: pin the loop to core N")
     p.add_argument("--q0", default=None, metavar="Q,...", help="start at rest at these joint values (model order) "
                    "instead of on the reference's first point")
     p.add_argument("--out", default=None, help="folder for run.npz, plot.png and summary.json")
@@ -204,11 +208,16 @@ def _cmd_run(args) -> int:
     from .studies.run import run
 
     viz = {"port": args.port, "open": args.open, "speed": args.viz_speed} if args.viz else False
+    live = {k: v for k, v in (("torque_fraction", args.torque_fraction), ("cpu", args.cpu)) if v is not None}
+    if live and not args.connect:
+        raise ParameterError(f"{', '.join('--' + k.replace('_', '-') for k in live)}: only with --connect (a live "
+                             "robot)")
     r, _ = run(**_model(args), actual_urdf=args.actual, perturb_spec=args.perturb,
                controller=args.controller, duration=args.duration, seed=args.seed, out=args.out, dt=args.dt,
                torque_limits=False if args.no_limits else None, viz=viz, plant=args.plant,
                unmodelled=args.unmodelled, substeps=args.substeps, disturbance=args.disturbance, params=args.params,
-               trajectory=args.trajectory, q0=args.q0, connect=args.connect, log=lambda *a: print(*a, flush=True))
+               trajectory=args.trajectory, q0=args.q0, connect=args.connect, live_options=live,
+               log=lambda *a: print(*a, flush=True))
     if viz and viz.get("live") is not None:
         if args.no_wait:
             viz["live"].viewer.close()

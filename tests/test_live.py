@@ -342,6 +342,11 @@ def test_foreign_and_malformed_packets_are_dropped_and_counted(two_link_exp):
         _stop(proc)
 
 
+def test_live_options_need_connect(capsys):
+    assert hc.cli.main(["run", "--robot", "ur5", "--torque-fraction", "0.5"]) == 2
+    assert "--torque-fraction: only with --connect" in capsys.readouterr().err
+
+
 def test_run_connect_writes_the_record_and_ctrl_c_stops_the_arm_and_keeps_it(tmp_path):
     """`hybridctl run --connect`: run.npz, summary.json and timing.json; a SIGINT mid-run stops the arm through
     the safety layer, writes the record up to there and exits 130."""
@@ -349,11 +354,13 @@ def test_run_connect_writes_the_record_and_ctrl_c_stops_the_arm_and_keeps_it(tmp
     try:
         out = tmp_path / "a"
         done = subprocess.run([*CLI, "run", "--robot", "ur5", "--controller", "ctc", "--duration", "0.5",
-                               "--connect", address, "--out", str(out)], capture_output=True, text=True,
-                              timeout=120, cwd=ROOT)
+                               "--connect", address, "--out", str(out), "--torque-fraction", "0.5"],
+                              capture_output=True, text=True, timeout=120, cwd=ROOT)
         assert done.returncode == 0, done.stderr
         timing = json.loads((out / "timing.json").read_text())
         assert timing["periods"] == 500 and (out / "run.npz").is_file()
+        lim = hc.SimResult.load(out / "run.npz").meta["live"]["safety"]["torque_limit"]
+        assert lim == [0.5 * e for e in hc.presets["ur5"].nominal().effort_limit]  # --torque-fraction 0.5
         assert json.loads((out / "summary.json").read_text())["plant"] == "live"
         out = tmp_path / "b"
         p = subprocess.Popen([*CLI, "run", "--robot", "ur5", "--controller", "ctc", "--duration", "30",

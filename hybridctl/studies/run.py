@@ -131,7 +131,7 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
         plant: str = "pinocchio", unmodelled=None, substeps: int | None = None, srdf: str | None = None,
         lock=(), lock_grippers: bool = False, gravity=None, disturbance: str | None = None,
         floating_base: str | None = None, fix_inertia: bool = False, mimic: str | None = None, params=None,
-        trajectory=None, q0=None, connect: str | None = None,
+        trajectory=None, q0=None, connect: str | None = None, live_options: dict | None = None,
         log=print):
     """Run one simulation; returns (SimResult, summary dict). Writes into ``out`` when given.
 
@@ -153,7 +153,8 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     at rest there instead (a configuration, or one comma-separated string of joint values in the model's order).
     ``connect``: ``udp://HOST:PORT`` of a live robot (:mod:`hybridctl.live`): the run drives it in real time behind
     the safety layer instead of simulating, and ``out`` gets ``timing.json`` too; a fault or Ctrl-C stops the arm
-    and the record up to there is written.
+    and the record up to there is written. ``live_options``: ``torque_fraction`` (of the effort limits, what the
+    safety layer lets through; default 1) and ``cpu`` (the core the loop is pinned to; default none).
     """
     from ..controllers import load_params
     from ..plots import plot_tracking
@@ -202,7 +203,7 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     t0 = time.perf_counter()
     meta = {"controller_name": controller, "preset_fields": dataclasses.asdict(preset)}
     if connect is not None:
-        return _run_connected(connect, exp, ctrl, preset, controller, out, meta, log)
+        return _run_connected(connect, exp, ctrl, preset, controller, out, meta, log, **(live_options or {}))
     r = exp.run(ctrl, on_divergence="return", viz=live, meta=meta)
     wall = time.perf_counter() - t0
     summary = r.summary()
@@ -224,15 +225,19 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     return r, summary
 
 
-def _run_connected(address: str, exp, ctrl, preset, controller: str, out, meta: dict, log):
-    """``run --connect``: the experiment's controller and reference against a live robot (see :func:`run`)."""
+def _run_connected(address: str, exp, ctrl, preset, controller: str, out, meta: dict, log, *,
+                   torque_fraction: float = 1.0, cpu: int | None = None):
+    """``run --connect``: the experiment's controller and reference against a live robot (see :func:`run`);
+    ``torque_fraction`` of the effort limits is what the safety layer lets through, ``cpu`` the core the loop is
+    pinned to."""
     from ..errors import LiveError
-    from ..live import UDPRobot, run_live
+    from ..live import SafetyLayer, UDPRobot, run_live
 
+    layer = SafetyLayer(exp.nominal, exp.dt, torque_fraction=torque_fraction)
     robot = UDPRobot(address, exp.nominal.nq, exp.nominal.nv)
     stopped = None
     try:
-        r, timing = run_live(robot, ctrl, exp.reference, exp.T, dt=exp.dt, meta=meta, log=log)
+        r, timing = run_live(robot, ctrl, exp.reference, exp.T, dt=exp.dt, meta=meta, log=log, safety=layer, cpu=cpu)
     except (LiveError, KeyboardInterrupt) as exc:
         r, timing, stopped = getattr(exc, "result", None), getattr(exc, "timing", None), exc
     finally:

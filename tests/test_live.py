@@ -361,6 +361,10 @@ def test_run_connect_writes_the_record_and_ctrl_c_stops_the_arm_and_keeps_it(tmp
         assert timing["periods"] == 500 and (out / "run.npz").is_file()
         lim = hc.SimResult.load(out / "run.npz").meta["live"]["safety"]["torque_limit"]
         assert lim == [0.5 * e for e in hc.presets["ur5"].nominal().effort_limit]  # --torque-fraction 0.5
+        page = tmp_path / "replay.html"  # the live record replays as a simulated one does
+        done = subprocess.run([*CLI, "replay", str(out / "run.npz"), "--html", str(page)], capture_output=True,
+                              text=True, timeout=120, cwd=ROOT)
+        assert done.returncode == 0 and page.stat().st_size > 1000, done.stderr
         assert json.loads((out / "summary.json").read_text())["plant"] == "live"
         out = tmp_path / "b"
         p = subprocess.Popen([*CLI, "run", "--robot", "ur5", "--controller", "ctc", "--duration", "30",

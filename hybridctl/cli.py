@@ -183,6 +183,8 @@ def _add_run(sub) -> None:
                    "safety layer lets through at most F times each joint's effort limit (default 1; try a low value "
                    "first on a real arm)")
     p.add_argument("--cpu", type=int, default=None, metavar="N", help="with --connect: pin the loop to core N")
+    p.add_argument("--approach", action="store_true", default=None, help="with --connect: when the arm is not at the "
+                   "reference's start, move it there first (a quintic at a quarter of the velocity limits)")
     p.add_argument("--q0", default=None, metavar="Q,...", help="start at rest at these joint values (model order) "
                    "instead of on the reference's first point")
     p.add_argument("--out", default=None, help="folder for run.npz, plot.png and summary.json")
@@ -208,7 +210,8 @@ def _cmd_run(args) -> int:
     from .studies.run import run
 
     viz = {"port": args.port, "open": args.open, "speed": args.viz_speed} if args.viz else False
-    live = {k: v for k, v in (("torque_fraction", args.torque_fraction), ("cpu", args.cpu)) if v is not None}
+    live = {k: v for k, v in (("torque_fraction", args.torque_fraction), ("cpu", args.cpu),
+                              ("approach", args.approach)) if v is not None}
     if live and not args.connect:
         raise ParameterError(f"{', '.join('--' + k.replace('_', '-') for k in live)}: only with --connect (a live "
                              "robot)")

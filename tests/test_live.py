@@ -173,6 +173,36 @@ def test_the_virtual_robots_measurement_delay_is_the_simulators(two_link_exp):
     assert abs(live / offline - 1) < 0.15 and offline > 2 * undelayed, (live, offline, undelayed)
 
 
+def test_an_arm_away_from_the_start_is_refused_or_approached(two_link_exp):
+    """The reference starts 0.3 rad away from where the arm stands: refused before any torque (no record); with
+    approach=True a quintic move brings it there first, and by the move's end it tracks the reference."""
+    from hybridctl.live import approach_duration
+
+    exp = two_link_exp
+    q_start = np.array(exp.q0, dtype=float)
+    q_start[0] += 0.3
+    reference = hc.trajectories.quintic(exp.nominal, q_start, q_start, 1.0)  # hold there
+    proc, address = _serve("--robot", "ur5")
+    try:
+        robot = UDPRobot(address, exp.nominal.nq, exp.nominal.nv)
+        with pytest.raises(LiveError, match="0.300 from the reference's start on joint 'shoulder_pan_joint'") as exc:
+            run_live(robot, exp.controller("ctc"), reference, 0.5, log=lambda *a: None)
+        assert exc.value.reason == "start" and exc.value.result is None and "approach=True" in str(exc.value)
+        robot.close()
+        time.sleep(0.5)  # the robot braked on the refusal's stop; a new session recovers it
+        robot = UDPRobot(address, exp.nominal.nq, exp.nominal.nv)
+        result, _ = run_live(robot, exp.controller("hybrid"), reference, 0.5, approach=True, log=lambda *a: None)
+        robot.close()
+    finally:
+        _stop(proc)
+    Ta = approach_duration(exp.nominal, exp.q0, q_start)
+    assert Ta >= 1.0 and np.isclose(result.T, 0.5 + Ta, atol=2e-3)
+    np.testing.assert_allclose(result.q[0], exp.q0, atol=1e-6)  # it started where the arm stood
+    k = int(round(Ta / 1e-3))
+    np.testing.assert_allclose(result.q_d[k], q_start, atol=1e-12)  # the move ends on the reference's start
+    assert np.max(np.abs(result.e[k:])) < 0.02, np.max(np.abs(result.e[k:]))  # and from there on it tracks it
+
+
 def test_a_killed_robot_stops_the_loop_with_a_clear_error_and_the_record(two_link_exp):
     exp = two_link_exp
     proc, address = _serve("--robot", "ur5")
@@ -233,10 +263,12 @@ def test_the_virtual_arm_moves_on_while_its_process_is_stalled():
     for k in range(states[-1]["seq"] - states[0]["seq"] + 5):
         plant.step(plant.limit(np.zeros(nv)), k * 1e-3, 1e-3, None)
         offline.append(plant.q.copy())
-    # the first state read may not be the first sent (only the newest waiting state is read): find its period
-    first = next(j for j in range(5) if np.allclose(states[0]["q"], offline[j], atol=1e-12, rtol=0))
-    for s in states:
-        np.testing.assert_allclose(s["q"], offline[first + s["seq"] - states[0]["seq"]], atol=1e-9,
+    # the arm holds itself until the session's first command arrives, which under load may be a period late: align
+    # on the first state that has begun to fall, then every later state is the offline arm after as many periods
+    i = next(i for i, s in enumerate(states) if not np.allclose(s["q"], exp.q0, atol=1e-12, rtol=0))
+    m = next(m for m in range(1, 6) if np.allclose(states[i]["q"], offline[m], atol=1e-9, rtol=0))
+    for s in states[i:]:
+        np.testing.assert_allclose(s["q"], offline[m + s["seq"] - states[i]["seq"]], atol=1e-9,
                                    err_msg=f"state {s['seq']}")
 
 
@@ -286,7 +318,9 @@ def test_a_slow_controller_has_its_misses_counted_and_the_safety_layer_stops_the
         robot.close()
         _stop(proc)
     assert exc.value.reason == "safety" and exc.value.timing["missed"] > 10
-    assert exc.value.result.meta["live"]["safety"]["fault"].startswith("11 missed deadlines")
+    # more than 10 in a row: a state read too late to answer is a missed period too, so the run can pass 10 by 2
+    fault = exc.value.result.meta["live"]["safety"]["fault"]
+    assert re.match(r"1[12] missed deadlines in a row \(more than 10\)", fault), fault
 
 
 def test_a_fault_stops_the_arm_at_rest_and_the_controller_is_out_of_the_loop(two_link_exp):
@@ -366,10 +400,19 @@ def test_run_connect_writes_the_record_and_ctrl_c_stops_the_arm_and_keeps_it(tmp
                               text=True, timeout=120, cwd=ROOT)
         assert done.returncode == 0 and page.stat().st_size > 1000, done.stderr
         assert json.loads((out / "summary.json").read_text())["plant"] == "live"
+        # the first run left the arm away from the reference's start: a second one is refused before any torque
+        # is sent, in the command line's terms, and with --approach it moves there first
+        done = subprocess.run([*CLI, "run", "--robot", "ur5", "--controller", "ctc", "--duration", "0.5",
+                               "--connect", address], capture_output=True, text=True, timeout=120, cwd=ROOT)
+        assert done.returncode == 1 and "from the reference's start" in done.stderr, done.stderr
+        assert "--approach" in done.stderr and "approach=True" not in done.stderr
         out = tmp_path / "b"
         p = subprocess.Popen([*CLI, "run", "--robot", "ur5", "--controller", "ctc", "--duration", "30",
-                              "--connect", address, "--out", str(out)], stdout=subprocess.PIPE,
+                              "--connect", address, "--out", str(out), "--approach"], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True, cwd=ROOT)
+        line = p.stdout.readline()
+        assert line.startswith("live: approaching the reference's start"), (
+            line, p.stderr.read() if p.poll() is not None else "")
         line = p.stdout.readline()  # the loop has started
         assert line.startswith("live: driving"), (line, p.stderr.read() if p.poll() is not None else "")
         time.sleep(0.5)

@@ -2,8 +2,8 @@
 
 ====================  =======================================================================================
 ``loop``              :func:`run_live`: any controller on any reference against a :class:`Robot` that does not
-                      wait (absolute deadlines, the same record as a simulation, per-period timing);
-                      :class:`UDPRobot`
+                      wait (absolute deadlines, the same record as a simulation, per-period timing, the
+                      start checked or approached: :class:`Approach`); :class:`UDPRobot`
 ``safety``            :class:`SafetyLayer`: torque and torque-rate limits, position and velocity guards, a fresh
                       state, and the stop sequence (a controlled stop to rest, then zero) on any fault
 ``virtual``           :class:`VirtualRobot`, :func:`serve_robot` (``hybridctl serve-robot``): an arm stepped in
@@ -20,9 +20,9 @@ on hardware.
 
 from __future__ import annotations
 
-from .loop import Robot, UDPRobot, parse_address, run_live, timing_summary
+from .loop import Approach, Robot, UDPRobot, approach_duration, parse_address, run_live, timing_summary
 from .safety import ControlledStop, SafetyLayer
 from .virtual import VirtualRobot, serve_robot
 
-__all__ = ["Robot", "UDPRobot", "run_live", "parse_address", "timing_summary", "ControlledStop", "SafetyLayer",
-           "VirtualRobot", "serve_robot"]
+__all__ = ["Robot", "UDPRobot", "run_live", "Approach", "approach_duration", "parse_address", "timing_summary",
+           "ControlledStop", "SafetyLayer", "VirtualRobot", "serve_robot"]

@@ -28,7 +28,7 @@ import numpy as np
 
 from .. import _loop
 from .._validate import count, positive
-from ..errors import LiveError, ParameterError
+from ..errors import LiveError, ParameterError, in_callers_terms
 from ..trajectories import evaluate
 from . import wire
 from .safety import SafetyLayer
@@ -311,7 +311,7 @@ class _Run:
 
 def run_live(robot, controller, reference, T: float, *, dt: float = 1e-3, safety=True, budget: float = 0.5,
              max_misses: int = 5, first_timeout: float = 5.0, silent_periods: int = 50, realtime: bool = True,
-             cpu: int | None = None, meta=None, log=print):
+             cpu: int | None = None, start_tolerance: float = 0.05, approach: bool = False, meta=None, log=print):
     """Drive ``robot`` with ``controller`` on ``reference`` for ``T`` seconds (module docstring).
 
     Returns ``(SimResult, timing)``. Raises :class:`~hybridctl.errors.LiveError` on a fault (the robot silent for
@@ -319,6 +319,11 @@ def run_live(robot, controller, reference, T: float, *, dt: float = 1e-3, safety
     deadlines in a row: fewer than a robot's own watchdog allows, the virtual robot's default 10, so the loop stops
     the arm itself first), with ``.result`` and ``.timing`` up to the stop; a KeyboardInterrupt stops the arm through
     the safety layer and is raised with ``.result`` and ``.timing`` set on it.
+
+    The arm must start where the reference does: when the first state is more than ``start_tolerance`` (rad, or m
+    for a prismatic joint) from the reference's first point on any joint, the run is refused before any torque is
+    sent (``reason="start"``), unless ``approach``: then a quintic move from where the arm is to that point, at a
+    quarter of each joint's velocity limit (:class:`Approach`), comes first and the run is that much longer.
     """
     from ..models import as_robot_model
 
@@ -328,7 +333,9 @@ def run_live(robot, controller, reference, T: float, *, dt: float = 1e-3, safety
     nominal = as_robot_model(controller.robot if hasattr(controller, "robot") else robot)
     N = int(round(T / dt))
     layer = SafetyLayer(nominal, dt) if safety is True else (safety or None)
-    run = _Run(robot, controller, reference, nominal, N, dt, layer, budget, count(max_misses, "max_misses"))
+    start_tolerance = positive(start_tolerance, "start_tolerance")
+    max_misses = count(max_misses, "max_misses")
+    run = None
     granted = {"gc": "enabled (realtime=False)", "cpu": None, "sched_fifo": None}
     _warm_up(controller, reference, nominal)
     gc_was = gc.isenabled()
@@ -342,11 +349,16 @@ def run_live(robot, controller, reference, T: float, *, dt: float = 1e-3, safety
     silent = silent_periods * dt
     try:
         state = _ready(robot, first_timeout)
+        # the robot holds itself until the first command: the run is prepared on its first state
+        reference, T = _start(nominal, reference, T, state["q"], start_tolerance, approach, log)
+        N = int(round(T / dt))
+        run = _Run(robot, controller, reference, nominal, N, dt, layer, budget, max_misses)
+        state = {**robot.read(silent), "stale": 0}  # the newest: states while the run was prepared do not count
         log(f"live: driving {getattr(robot, 'address', robot)} for {N} periods at {1 / dt:g} Hz")
         stop = _drive(run, robot, state, N, silent)
     except KeyboardInterrupt:  # Ctrl-C: the safety layer's stop, in the loop and in the record
         interrupted, stop = True, ("interrupted", "interrupted (Ctrl-C)")
-        if layer is not None:
+        if layer is not None and run is not None:
             layer.trip("interrupted (Ctrl-C)", run.k_state * dt)
             try:
                 _drive(run, robot, robot.read(silent), N, silent)
@@ -355,7 +367,7 @@ def run_live(robot, controller, reference, T: float, *, dt: float = 1e-3, safety
     except LiveError as exc:
         stop = (exc.reason, str(exc))
     finally:
-        if stop is None and layer is not None:  # the end of the run: the arm is stopped as after a fault
+        if stop is None and layer is not None and run is not None:  # the end of the run: stopped as after a fault
             layer.trip("end of the run", T)
             _stop_through(robot, layer, dt)
         robot.stop()
@@ -364,17 +376,87 @@ def run_live(robot, controller, reference, T: float, *, dt: float = 1e-3, safety
             if gc_was:
                 gc.enable()
             realtime_restore(granted)
-    result, timing = run.record(controller, T, stop, granted, meta)
+    result, timing = run.record(controller, T, stop, granted, meta) if run is not None else (None, None)
     if interrupted:
         exc = KeyboardInterrupt(stop[1])
         exc.result, exc.timing = result, timing
         raise exc
+    if stop is not None and run is None:  # refused before the run: nothing was sent to the arm
+        raise LiveError(stop[1], reason=stop[0])
     if stop is not None:
-        raise LiveError(f"the live run stopped after {run.k_done} of {N} periods: {stop[1]}", reason=stop[0],
+        raise LiveError(f"the live run stopped after {run.k_done} of {run.N} periods: {stop[1]}", reason=stop[0],
                         result=result, timing=timing)
-    log(f"live run: {N} periods, compute p99.9 {1e3 * timing['compute']['p99.9']:.3f} ms, missed deadlines "
+    log(f"live run: {run.N} periods, compute p99.9 {1e3 * timing['compute']['p99.9']:.3f} ms, missed deadlines "
         f"{run.missed} ({100 * timing['missed_fraction']:.2f} %)")
     return result, timing
+
+
+class Approach:
+    """``reference``, preceded by a quintic move (zero velocity and acceleration at both ends) from ``q_from`` to the
+    reference's first point over ``duration`` seconds: the reference's time t is this one's t − duration."""
+
+    def __init__(self, model, reference, q_from, duration: float):
+        from ..trajectories import quintic
+
+        self.reference, self.duration = reference, positive(duration, "duration")
+        self.move = quintic(model, q_from, reference(0.0)[0], self.duration)
+        self.nq, self.nv = self.move.nq, self.move.nv
+
+    def __call__(self, t: float):
+        return self.move(t) if t < self.duration else self.reference(t - self.duration)
+
+    def table(self, ts):
+        """The values of the calls at ``ts``, the reference's part in one vectorised evaluation where it has one."""
+        from ..trajectories import tabulate
+
+        ts = np.asarray(ts, dtype=float)
+        q, v, a = np.empty((len(ts), self.nq)), np.empty((len(ts), self.nv)), np.empty((len(ts), self.nv))
+        inside = ts < self.duration
+        for i in np.flatnonzero(inside):
+            q[i], v[i], a[i] = self.move(ts[i])
+        rest = np.flatnonzero(~inside)
+        if len(rest):
+            part = tabulate(self.reference, ts[rest] - self.duration, self.nq, self.nv)
+            if part is None:
+                part = [np.array(x) for x in zip(*(self.reference(t) for t in ts[rest] - self.duration))]
+            q[rest], v[rest], a[rest] = part
+        return q, v, a
+
+    def __repr__(self) -> str:
+        return f"Approach({self.duration:.3g} s, then {self.reference!r})"
+
+
+def approach_duration(model, q_from, q_to, fraction: float = 0.25, shortest: float = 1.0) -> float:
+    """How long a quintic move from ``q_from`` to ``q_to`` takes at ``fraction`` of each joint's velocity limit
+    (a quintic's peak speed is 1.875 Δ / T), and at least ``shortest`` seconds."""
+    import pinocchio as pin
+
+    from ..models import as_robot_model
+
+    robot = as_robot_model(model)
+    gap = np.abs(pin.difference(robot.model, np.asarray(q_from, dtype=float), np.asarray(q_to, dtype=float)))
+    vmax = np.asarray(robot.velocity_limit, dtype=float)
+    vmax = np.where(np.isfinite(vmax) & (vmax > 0), vmax, 1.0)
+    return float(max(shortest, np.max(1.875 * gap / (fraction * vmax))))
+
+
+def _start(nominal, reference, T: float, q, tolerance: float, approach: bool, log):
+    """The reference and horizon of a run whose arm is at ``q`` (see :func:`run_live`)."""
+    import pinocchio as pin
+
+    q_d0 = np.asarray(reference(0.0)[0], dtype=float)
+    gap = np.abs(pin.difference(nominal.model, np.asarray(q, dtype=float), q_d0))
+    j = int(np.argmax(gap))
+    if gap[j] <= tolerance:
+        return reference, T
+    Ta = approach_duration(nominal, q, q_d0)
+    if not approach:
+        how = in_callers_terms("approach=True", "--approach")
+        raise LiveError(f"the arm is {gap[j]:.3f} from the reference's start on joint {nominal.dof_names[j]!r} (at "
+                        f"most {tolerance:g}): move it there first, or let the run do it ({how}: a {Ta:.1f} s move "
+                        "at a quarter of the velocity limits)", reason="start")
+    log(f"live: approaching the reference's start ({gap[j]:.3f} off on {nominal.dof_names[j]!r}) in {Ta:.1f} s")
+    return Approach(nominal, reference, q, Ta), T + Ta
 
 
 def _drive(run, robot, state: dict, N: int, silent: float):
@@ -434,4 +516,5 @@ def _stop_through(robot, layer, dt: float) -> None:
         robot.send(state["seq"], layer.filter(t, state["q"], state["v"], np.zeros(len(state["v"])), seq=None))
 
 
-__all__ = ["Robot", "UDPRobot", "run_live", "parse_address", "realtime_setup", "timing_summary"]
+__all__ = ["Robot", "UDPRobot", "run_live", "Approach", "approach_duration", "parse_address", "realtime_setup",
+           "timing_summary"]

@@ -54,6 +54,7 @@ class VirtualRobot:
         if self.brake_tau <= self.dt:
             raise ParameterError(f"brake_tau must exceed the period dt = {self.dt:g} s, got {brake_tau!r}")
         self._stop = None  # the brake's controlled stop, set when it starts
+        self._hold = None  # from a hello to the session's first command: the arm held where it is
         self.log = log
         q0 = np.asarray(self.robot.q_home if q0 is None else q0, dtype=float)
         v0 = np.zeros(self.nv) if v0 is None else np.asarray(v0, dtype=float)
@@ -93,6 +94,7 @@ class VirtualRobot:
             kind, s, fields = msg
             if kind == wire.HELLO:
                 self.client = addr
+                self._hold = ControlledStop(self.robot.model, self.plant.q, np.zeros(self.nv), self.brake_tau)
                 if self.status != wire.RUNNING:  # a new session recovers a braked arm, once it stands still
                     self._recover = True
             elif kind == wire.STOP:
@@ -178,7 +180,9 @@ class VirtualRobot:
                         answer = self._drain(k)
                     if self.status == wire.RUNNING:
                         if answer is not None:
-                            self.tau, self.late_run = answer, 0
+                            self.tau, self.late_run, self._hold = answer, 0, None
+                        elif self._hold is not None:  # no command yet this session: the arm holds itself
+                            self.tau = self._hold.torque(self.plant.q, self.plant.v)
                         else:
                             self.late += 1
                             self.late_run += 1

@@ -154,7 +154,8 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     ``connect``: ``udp://HOST:PORT`` of a live robot (:mod:`hybridctl.live`): the run drives it in real time behind
     the safety layer instead of simulating, and ``out`` gets ``timing.json`` too; a fault or Ctrl-C stops the arm
     and the record up to there is written. ``live_options``: ``torque_fraction`` (of the effort limits, what the
-    safety layer lets through; default 1) and ``cpu`` (the core the loop is pinned to; default none).
+    safety layer lets through; default 1), ``cpu`` (the core the loop is pinned to; default none) and ``approach``
+    (move the arm to the reference's start first when it is elsewhere; default: refuse).
     """
     from ..controllers import load_params
     from ..plots import plot_tracking
@@ -226,7 +227,7 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
 
 
 def _run_connected(address: str, exp, ctrl, preset, controller: str, out, meta: dict, log, *,
-                   torque_fraction: float = 1.0, cpu: int | None = None):
+                   torque_fraction: float = 1.0, cpu: int | None = None, approach: bool = False):
     """``run --connect``: the experiment's controller and reference against a live robot (see :func:`run`);
     ``torque_fraction`` of the effort limits is what the safety layer lets through, ``cpu`` the core the loop is
     pinned to."""
@@ -237,7 +238,8 @@ def _run_connected(address: str, exp, ctrl, preset, controller: str, out, meta: 
     robot = UDPRobot(address, exp.nominal.nq, exp.nominal.nv)
     stopped = None
     try:
-        r, timing = run_live(robot, ctrl, exp.reference, exp.T, dt=exp.dt, meta=meta, log=log, safety=layer, cpu=cpu)
+        r, timing = run_live(robot, ctrl, exp.reference, exp.T, dt=exp.dt, meta=meta, log=log, safety=layer, cpu=cpu,
+                             approach=approach)
     except (LiveError, KeyboardInterrupt) as exc:
         r, timing, stopped = getattr(exc, "result", None), getattr(exc, "timing", None), exc
     finally:

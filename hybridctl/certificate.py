@@ -90,16 +90,19 @@ import pinocchio as pin
 
 from . import design as _design
 from ._io import write_json
-from ._validate import as_matrix, as_spd, count, positive
+from ._validate import as_matrix, as_spd, count, positive, seed_value
 from .errors import FrameNotFoundError, InfeasibleDesign, ModelMismatchError, ParameterError, ShapeError
 from .models import as_robot_model
 
 __all__ = ["Spread", "Box", "Cover", "Certificate", "certify", "cover_bounds", "structure", "check_run",
            "lmi17_residual", "load_certificate", "in_certified_set", "plant_perturbation", "COVERS", "WEIGHTS",
-           "FORMAT", "verify_certificate", "nominal_fingerprint"]
+           "FORMAT", "verify_certificate", "nominal_fingerprint", "check_states"]
 
-FORMAT = "hybridctl-certificate-1"
-"""The ``format`` tag of a certificate file (:meth:`Certificate.save`)."""
+FORMAT = "hybridctl-certificate-2"
+"""The ``format`` tag of a certificate file (:meth:`Certificate.save`); 2 added the cover's seed and sampled states
+(its bounds are recomputed at load) and made the nominal model's fingerprint required."""
+
+_OLD_FORMATS = ("hybridctl-certificate-1",)
 
 COVERS = ("bound", "sampled")
 """How the bounds b, c are obtained (module docstring)."""
@@ -324,7 +327,9 @@ class Cover:
     ``bound_c`` the exact-over-parameters bounds and ``sampled_b``, ``sampled_c`` the sampled
     maxima (both before the safety factor), ``euclid_b``, ``euclid_c`` the sampled ‖X‖₂ and
     ‖M⁻¹ΔC‖₂ (T = I), ``min_eig`` the smallest eigenvalue of M0^{-1/2}ΔM M0^{-1/2} (exact over
-    the parameters; > −1 means every covered M is positive definite).
+    the parameters; > −1 means every covered M is positive definite). ``seed`` and the sampled states ``q``
+    (n_states, nq), ``v`` (n_states, nv) are what b, c are recomputed from when a certificate is loaded
+    (:func:`verify_certificate`); :func:`check_states` checks that the states are a reference's.
     """
 
     spread: Spread
@@ -345,6 +350,9 @@ class Cover:
     n_vertices: int
     n_interior: int
     vertices_exhaustive: bool
+    seed: int = 0
+    q: np.ndarray | None = None
+    v: np.ndarray | None = None
 
     def describe(self) -> str:
         how = ("exact over the parameter box (Loewner brackets of the generators and of the translated "
@@ -355,23 +363,42 @@ class Cover:
                 f"x {self.safety:g} safety for the states in between)")
 
 
-class _StateData:
-    """Per-state quantities that do not depend on the spread's size (computed once)."""
+def _state_draws(rng, horizon: float, box: Box, states: int, n: int):
+    """The random part of the sampled states: times t_k uniform over [0, horizon], errors (e_k, ė_k) in the box
+    (even k at its corners); consumes ``rng`` in the same order whatever the reference."""
+    times = rng.uniform(0.0, horizon, states)
+    errors = []
+    for k in range(states):
+        corner = k % 2 == 0
+        e = box.e * (rng.choice([-1.0, 1.0], n) if corner else rng.uniform(-1, 1, n))
+        ed = box.edot * (rng.choice([-1.0, 1.0], n) if corner else rng.uniform(-1, 1, n))
+        errors.append((e, ed))
+    return times, errors
 
-    def __init__(self, robot, param: _Param, reference, horizon: float, box: Box, states: int, rng):
+
+def _sample_states(robot, reference, horizon: float, box: Box, states: int, rng) -> tuple[np.ndarray, np.ndarray]:
+    """The sampled states (q_d(t_k) ⊕ e_k, v_d(t_k) + ė_k), shapes (states, nq), (states, nv)."""
+    times, errors = _state_draws(rng, horizon, box, states, robot.nv)
+    Q, V = [], []
+    for t, (e, ed) in zip(times, errors):
+        q_d, v_d, _ = reference(float(t))
+        Q.append(pin.integrate(robot.model, np.asarray(q_d, float), e))
+        V.append(np.asarray(v_d, float) + ed)
+    return np.array(Q, dtype=float), np.array(V, dtype=float)
+
+
+class _StateData:
+    """Per-state quantities that do not depend on the spread's size (computed once), at states ``Q``, ``V``."""
+
+    def __init__(self, robot, param: _Param, Q: np.ndarray, V: np.ndarray):
         m = robot.model.copy()
         m.gravity.linear[:] = 0.0
         d = m.createData()
-        n = m.nv
         arm = np.diag(np.asarray(robot.model.armature, dtype=float))
+        self.Q, self.V = np.asarray(Q, float), np.asarray(V, float)
         self.M0, self.YM, self.YC = [], [], []
-        for k, t in enumerate(rng.uniform(0.0, horizon, states)):
-            q_d, v_d, _ = reference(float(t))
-            corner = k % 2 == 0
-            e = box.e * (rng.choice([-1.0, 1.0], n) if corner else rng.uniform(-1, 1, n))
-            ed = box.edot * (rng.choice([-1.0, 1.0], n) if corner else rng.uniform(-1, 1, n))
-            q = pin.integrate(robot.model, np.asarray(q_d, float), e)
-            YM, YC = _regressors(m, d, q, np.asarray(v_d, float) + ed)
+        for q, v in zip(self.Q, self.V):
+            YM, YC = _regressors(m, d, q, v)
             self.M0.append(YM @ param.pi0 + arm)
             self.YM.append(YM)
             self.YC.append(YC)
@@ -568,9 +595,9 @@ class _Coverer:
         if weight not in WEIGHTS:
             raise ParameterError(f"weight must be one of {WEIGHTS}, got {weight!r}")
         rng = np.random.default_rng(seed)
-        self.spread, self.mode, self.weight, self.safety = spread, mode, weight, safety
+        self.spread, self.mode, self.weight, self.safety, self.seed = spread, mode, weight, safety, seed
         self.param = _Param(robot, spread)
-        self.sd = _StateData(robot, self.param, reference, horizon, box, states, rng)
+        self.sd = _StateData(robot, self.param, *_sample_states(robot, reference, horizon, box, states, rng))
         self.units, self.n_vert, self.exhaustive = _unit_plants(self.param, plants, rng)
         self.T = self.sd.T_inertia if weight == "inertia" else np.eye(robot.nv)
 
@@ -583,7 +610,7 @@ class _Coverer:
                      c=self.safety * c, bound_b=bb, bound_c=bc, sampled_b=sb, sampled_c=sc, euclid_b=eb,
                      euclid_c=ec, min_eig=lmin, safety=self.safety, n_states=len(self.sd.M0),
                      n_vertices=self.n_vert, n_interior=len(self.units) - self.n_vert,
-                     vertices_exhaustive=self.exhaustive)
+                     vertices_exhaustive=self.exhaustive, seed=self.seed, q=self.sd.Q, v=self.sd.V)
 
 
 def cover_bounds(nominal, spread: Spread, reference, *, horizon: float = 10.0, box: Box = Box(), states: int = 25,
@@ -608,7 +635,7 @@ def cover_bounds(nominal, spread: Spread, reference, *, horizon: float = 10.0, b
     """
     robot = as_robot_model(nominal)
     return _Coverer(robot, spread, reference, positive(horizon, "horizon"), box, states=count(states, "states"),
-                    plants=count(plants, "plants", minimum=0), seed=seed, weight=weight, mode=cover,
+                    plants=count(plants, "plants", minimum=0), seed=seed_value(seed, "seed"), weight=weight, mode=cover,
                     safety=_safety(safety))(1.0)
 
 
@@ -741,6 +768,8 @@ class Certificate:
     horizon: float | None = None
     nv: int | None = None
     blocked: dict | None = None
+    nominal_model: str | None = None
+    """The fingerprint (:func:`nominal_fingerprint`) of the nominal model the file says it was computed for."""
 
     def lmi_params(self) -> dict:
         """Keywords of (17) (``hybridctl.design`` / :func:`lmi17_residual`) for this certificate."""
@@ -835,8 +864,8 @@ def certify(nominal, spread: Spread, reference, gains=(100.0, 20.0), *, box: Box
     if headroom <= 1:
         raise ParameterError(f"headroom must be > 1 (gamma = headroom * gamma_min), got {headroom!r}")
     coverer = _Coverer(robot, spread, reference, positive(horizon, "horizon"), box, states=count(states, "states"),
-                       plants=count(plants, "plants", minimum=0), seed=seed, weight=weight, mode=cover,
-                       safety=_safety(safety))
+                       plants=count(plants, "plants", minimum=0), seed=seed_value(seed, "seed"), weight=weight,
+                       mode=cover, safety=_safety(safety))
     lmi = (Q, R, xi, mu, zeta, headroom)
     full = coverer(1.0)
     best = _best_structure(full, Kp, Kv, *lmi)
@@ -1005,6 +1034,8 @@ def _cover_dict(c: Cover | None):
     d = {f.name: getattr(c, f.name) for f in dataclasses.fields(Cover)}
     d["spread"] = dataclasses.asdict(c.spread)
     d["T"] = np.asarray(c.T, float).tolist()
+    d["q"] = None if c.q is None else np.asarray(c.q, float).tolist()
+    d["v"] = None if c.v is None else np.asarray(c.v, float).tolist()
     for k in ("b", "c", "bound_b", "bound_c", "sampled_b", "sampled_c", "euclid_b", "euclid_c", "min_eig", "safety"):
         d[k] = _f(d[k])
     return d
@@ -1016,6 +1047,12 @@ def _cover_from(d):
     d = dict(d)
     d["spread"] = _spread_from(d["spread"])
     d["T"] = np.array(d["T"], dtype=float)
+    for k in ("q", "v"):
+        if d[k] is None:
+            raise ValueError(f"the cover's sampled states {k!r} are missing")
+        d[k] = np.array(d[k], dtype=float)
+    if not isinstance(d["seed"], int) or isinstance(d["seed"], bool):
+        raise TypeError(f"the cover's seed must be an integer, got {d['seed']!r}")
     for k in ("b", "c", "bound_b", "bound_c", "sampled_b", "sampled_c", "euclid_b", "euclid_c", "min_eig", "safety"):
         d[k] = _unf(d[k])
     return Cover(**d)
@@ -1035,17 +1072,22 @@ def _encode_certificate(c: Certificate) -> dict:
         a = getattr(c, k)
         out[k] = None if a is None else np.asarray(a, float).tolist()
     out["cover"], out["full_cover"] = _cover_dict(c.cover), _cover_dict(c.full_cover)
-    if c.nominal is not None:
-        out["nominal_model"] = nominal_fingerprint(c.nominal)
+    out["nominal_model"] = nominal_fingerprint(c.nominal) if c.nominal is not None else c.nominal_model
     out["closest"] = [dict(g) for g in c.closest]
     out["blocked"] = None if c.blocked is None else dict(c.blocked)
     return out
 
 
 def _decode_certificate(data, nominal=None) -> Certificate:
+    if isinstance(data, dict) and data.get("format") in _OLD_FORMATS:
+        raise ParameterError(f"the certificate has the older format {data['format']!r} (its cover's bounds cannot be "
+                             "recomputed from it): re-certify with hybridctl certify --robot R ... --out FILE.json")
     if not isinstance(data, dict) or data.get("format") != FORMAT:
         got = data.get("format") if isinstance(data, dict) else type(data).__name__
         raise ParameterError(f"not a hybridctl certificate (format {got!r}, expected {FORMAT!r})")
+    stated = data.get("nominal_model")
+    if not (isinstance(stated, str) and len(stated) == 16 and all(ch in "0123456789abcdef" for ch in stated)):
+        raise _field("nominal_model", f"must be the nominal model's fingerprint (16 hex digits), got {stated!r}")
     try:
         kw = {k: _unf(data[k]) for k in ("gamma", "xi", "mu", "zeta", "scale", "eps", "residual", "rho", "solve_time",
                                           "fraction", "horizon")}
@@ -1056,7 +1098,7 @@ def _decode_certificate(data, nominal=None) -> Certificate:
                   spread=_spread_from(data["spread"]), certified_spread=_spread_from(data["certified_spread"]),
                   certified=data["certified"], box=Box(**data["box"]), cover=_cover_from(data["cover"]),
                   full_cover=_cover_from(data["full_cover"]), closest=tuple(dict(g) for g in data["closest"]),
-                  blocked=None if data.get("blocked") is None else dict(data["blocked"]))
+                  blocked=None if data.get("blocked") is None else dict(data["blocked"]), nominal_model=stated)
     except (KeyError, TypeError, ValueError, AttributeError, OverflowError) as exc:
         if isinstance(exc, ParameterError):
             raise ParameterError(f"certificate data is malformed: {exc}") from None
@@ -1068,8 +1110,7 @@ def _decode_certificate(data, nominal=None) -> Certificate:
                                      f"{robot.name!r} has nv={robot.nv}")
         if kw["robot"] != robot.name:
             raise ModelMismatchError(f"the certificate is for {kw['robot']!r}, the model is {robot.name!r}")
-        stated = data.get("nominal_model")
-        if stated is not None and stated != nominal_fingerprint(robot):
+        if stated != nominal_fingerprint(robot):
             raise ModelMismatchError(f"the certificate's nominal_model {stated!r} is not the model {robot.name!r} "
                                      f"({nominal_fingerprint(robot)}): it was computed for other inertias or "
                                      "kinematics")
@@ -1128,8 +1169,11 @@ def verify_certificate(c: Certificate) -> Certificate:
     (2n, 2n), finite, symmetric, positive definite; (17)'s residual recomputed (:func:`lmi17_residual`) ≤ 0 and
     equal to the file's; ρ recomputed from γ, ξ and E_b (:func:`hybridctl.design.attenuation_level`) and equal to
     the file's; the fraction in [0, 1] and ``certified`` iff it is 1; the certified spread the fraction of the asked
-    one. A certificate without P claims nothing and only needs a consistent fraction (0). The cover's bounds
-    b, c themselves are taken as stated (recomputing them needs the reference and the sampled states).
+    one. A certificate without P claims nothing and only needs a consistent fraction (0). With its nominal model
+    attached (``c.nominal``: always so where a run is checked, :func:`check_run`), the nominal model's fingerprint
+    is checked and the cover's bounds b, c and weight T are recomputed from the certified spread at the cover's
+    sampled states (its seed for the sampled plants): a stated b or c below the recomputed one is refused, so a
+    spread edited upward is. Whether those states are a given reference's is :func:`check_states`.
     """
     frac = _finite(c.fraction, "fraction", low=0.0, strict=False, high=1.0)
     if c.certified != (frac >= 1.0):
@@ -1171,7 +1215,82 @@ def verify_certificate(c: Certificate) -> Certificate:
         raise _field("rho", f"is {c.rho!r}, recomputed from gamma, xi and Eb {rho!r} (rho = sqrt(gamma^2 + "
                             "xi^2 ||Eb||^2))")
     _verify_spreads(c, frac)
+    if c.nominal is not None:
+        _verify_cover(c)
     return c
+
+
+_MAX_PLANTS = 20_000
+"""The largest number of sampled interior plants a certificate file may ask to be recomputed (certify's is 200)."""
+
+_VERIFIED: dict = {}  # (certificate fingerprint, nominal fingerprint) of the covers recomputed in this process
+
+
+def _verify_cover(c: Certificate) -> None:
+    """The cover's b, c and T recomputed from the nominal model, the certified spread and the cover's states."""
+    robot = as_robot_model(c.nominal)
+    have = nominal_fingerprint(robot)
+    if c.nominal_model is not None and c.nominal_model != have:
+        raise ModelMismatchError(f"the certificate's nominal_model {c.nominal_model!r} is not the model "
+                                 f"{robot.name!r} ({have})")
+    key = (c.fingerprint(), have)
+    if key in _VERIFIED:
+        return
+    cov, cs = c.cover, c.certified_spread
+    if cov.mode not in COVERS or cov.weight not in WEIGHTS:
+        raise _field("cover", f"mode {cov.mode!r} or weight {cov.weight!r} is not one of {COVERS}, {WEIGHTS}")
+    safety = _finite(cov.safety, "cover.safety", low=1.0, strict=False)
+    horizon = _finite(c.horizon, "horizon")
+    for name, value, high in (("cover.seed", cov.seed, None), ("cover.n_interior", cov.n_interior, _MAX_PLANTS),
+                              ("cover.n_states", cov.n_states, None)):
+        if not isinstance(value, int) or isinstance(value, bool) or value < 0 or (high and value > high):
+            raise _field(name, f"must be an integer in [0, {high or 'inf'}], got {value!r}")
+    for name, a, width in (("cover.q", cov.q, robot.nq), ("cover.v", cov.v, robot.nv)):
+        a = np.asarray(a)
+        if a.shape != (cov.n_states, width) or cov.n_states < 1 or not np.all(np.isfinite(a)):
+            raise _field(name, f"has shape {a.shape} or entries not finite, expected finite ({cov.n_states}, {width}) "
+                               "(cover.n_states sampled states)")
+    try:
+        param = _Param(robot, c.spread)
+        rng = np.random.default_rng(cov.seed)
+        _state_draws(rng, horizon, c.box, cov.n_states, robot.nv)  # the rng as certify left it for the plants
+        sd = _StateData(robot, param, cov.q, cov.v)
+        T = sd.T_inertia if cov.weight == "inertia" else np.eye(robot.nv)
+        if cov.mode == "bound":
+            b, cc, _ = _bounds_exact(sd, param, cs, T)
+        else:
+            units = _unit_plants(param, cov.n_interior, rng)[0]
+            b, cc = _bounds_sampled(sd, param, cs, units, T)[:2]
+    except (ValueError, RuntimeError, OverflowError, np.linalg.LinAlgError) as exc:
+        raise _field("cover", f"cannot be recomputed at its states ({type(exc).__name__}: {exc})") from None
+    if not _close(cov.T, T):
+        raise _field("cover.T", f"is not the weight ({cov.weight}) recomputed at the cover's states")
+    for name, stated, want in (("cover.b", cov.b, safety * b), ("cover.c", cov.c, safety * cc)):
+        if not math.isfinite(want) or stated < want * (1.0 - 1e-9) - 1e-12:
+            raise _field(name, f"is {stated:.6g}, below {want:.6g}, the bound recomputed for the certified spread "
+                               f"({cs.describe()}) at the cover's states: the spread is larger than the one "
+                               "the bounds were computed for")
+    if len(_VERIFIED) >= 64:
+        _VERIFIED.pop(next(iter(_VERIFIED)))
+    _VERIFIED[key] = True
+
+
+def check_states(c: Certificate, reference) -> None:
+    """Refuse (ParameterError naming ``cover.q`` or ``cover.v``) a certificate whose cover was not sampled along
+    ``reference`` (``ref(t) -> (q_d, v_d, a_d)``) over its horizon and box with its seed, i.e. whose bounds say
+    nothing about the states of runs that follow ``reference``. Needs ``c.nominal``."""
+    cov = c.cover
+    if cov is None or c.P is None:
+        return
+    robot = as_robot_model(c.nominal)
+    horizon = _finite(c.horizon, "horizon")
+    Q, V = _sample_states(robot, reference, horizon, c.box, cov.n_states, np.random.default_rng(cov.seed))
+    for name, got, want in (("cover.q", cov.q, Q), ("cover.v", cov.v, V)):
+        if np.shape(got) != want.shape or not _close(got, want, 1e-8):
+            raise _field(name, f"holds states that are not the reference's (sampled over its horizon {horizon:g} s "
+                               f"and box with seed {cov.seed}): the certificate was computed along another motion, "
+                               "horizon or box; certify along this one (hybridctl certify ... [--trajectory FILE] "
+                               "--out FILE)")
 
 
 def _verify_weights(c: Certificate, n: int):

@@ -187,3 +187,107 @@ def test_property_mutated_certificates_raise_only_one_line_hybridctl_errors(good
     assert verify_certificate(cert) is cert
     if cert.P is not None:
         assert np.linalg.eigvalsh(cert.P).min() > 0 and np.isfinite(cert.rho) and cert.rho > 0
+
+
+# -- the cover's bounds are recomputed, never believed (issue 24: "a certificate that does not verify can never be
+# reported as covered"): before, a spread edited upward with b, c left as they were verified and its sweep reported
+# every sample covered, although b, c bound the model error of the smaller spread only.
+def _spread_times(factor):
+    def f(d):
+        for key in ("spread", "certified_spread"):
+            for k in ("mass", "com"):
+                d[key][k] *= factor
+        for key in ("cover", "full_cover"):
+            for k in ("mass", "com"):
+                d[key]["spread"][k] *= factor
+    return f
+
+
+def test_a_spread_edited_upward_is_refused_at_load(good, nominal, tmp_path):
+    for factor in (2.0, 1.5, 10.0):
+        d = copy.deepcopy(good)
+        _spread_times(factor)(d)
+        path = tmp_path / "c.json"
+        path.write_text(json.dumps(d))
+        with pytest.raises(ParameterError) as info:
+            load_certificate(path, nominal)
+        msg = str(info.value)
+        assert "'cover.b'" in msg or "'cover.c'" in msg, msg
+        assert "\n" not in msg
+        with pytest.raises(ParameterError, match="cover"):
+            Certificate.from_dict(d, nominal)  # the worker's path too
+
+
+def test_a_spread_edited_downward_still_verifies(good, nominal):
+    """A smaller spread than the bounds were computed for is covered by them (b, c only over-approximate)."""
+    d = copy.deepcopy(good)
+    _spread_times(0.5)(d)
+    assert Certificate.from_dict(d, nominal).certified_spread.mass == good["certified_spread"]["mass"] * 0.5
+
+
+def test_the_cover_states_edited_are_refused_by_the_sweep(good, tmp_path, capsys):
+    """States moved off the campaign's reference (here: all at the first one) with the spread inflated."""
+    d = copy.deepcopy(good)
+    d["cover"]["q"] = [d["cover"]["q"][0]] * len(d["cover"]["q"])
+    (tmp_path / "c.json").write_text(json.dumps(d))
+    rc = main(["sweep", "--robot", "two_link", "--controllers", "hybrid", "--samples", "2", "--duration", "0.3",
+               "--workers", "1", "--out", str(tmp_path / "o"), "--certificate", str(tmp_path / "c.json")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "'cover." in err and "Traceback" not in err and "\n" not in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_a_certificate_along_another_reference_is_refused_by_the_sweep(nominal, tmp_path, capsys):
+    """Certified along a still arm, swept along the preset's moving reference: its states cover nothing run."""
+    q0 = np.asarray(ex.preset_reference(TWO, nominal)(0.0)[0], float)
+
+    def still(t):
+        return q0, np.zeros(2), np.zeros(2)
+
+    cert = certify(nominal, Spread(mass=0.05, com=0.002), still, gains=(TWO.Kp, TWO.Kv), horizon=2.0, states=12,
+                   plants=20, try_gains=())
+    f = cert.save(tmp_path / "still.json")
+    rc = main(["sweep", "--robot", "two_link", "--controllers", "hybrid", "--samples", "2", "--duration", "0.3",
+               "--workers", "1", "--out", str(tmp_path / "o"), "--certificate", str(f)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "reference" in err and "Traceback" not in err and "\n" not in err, err
+
+
+def test_sweep_refuses_a_spread_edited_upward_before_any_run(good, tmp_path, capsys):
+    d = copy.deepcopy(good)
+    _spread_times(2.0)(d)
+    (tmp_path / "c.json").write_text(json.dumps(d))
+    rc = main(["sweep", "--robot", "two_link", "--controllers", "hybrid", "--samples", "2", "--duration", "0.3",
+               "--workers", "1", "--out", str(tmp_path / "o"), "--certificate", str(tmp_path / "c.json")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and "'cover." in err and "Traceback" not in err and "\n" not in err, err
+    assert not (tmp_path / "o").exists()
+
+
+def test_the_nominal_model_fingerprint_is_required(good, nominal, tmp_path):
+    d = copy.deepcopy(good)
+    del d["nominal_model"]
+    with pytest.raises(ParameterError, match="'nominal_model'") as info:
+        Certificate.from_dict(d, nominal)
+    assert "\n" not in str(info.value)
+    with pytest.raises(ParameterError, match="'nominal_model'"):
+        Certificate.from_dict(d)
+
+
+def test_an_older_certificate_format_says_how_to_recertify(good, nominal):
+    d = copy.deepcopy(good)
+    d["format"] = "hybridctl-certificate-1"
+    with pytest.raises(ParameterError) as info:
+        Certificate.from_dict(d, nominal)
+    msg = str(info.value)
+    assert "hybridctl certify" in msg and "--out" in msg and "\n" not in msg, msg
+
+
+def test_a_spread_inflated_in_memory_is_never_reported_covered(good, nominal):
+    import dataclasses
+
+    cert = Certificate.from_dict(good, nominal)
+    big = dataclasses.replace(cert.certified_spread, mass=2 * cert.certified_spread.mass)
+    bad = dataclasses.replace(cert, spread=big, certified_spread=big, cover=dataclasses.replace(cert.cover, spread=big))
+    with pytest.raises(ParameterError, match="'cover.b'|'cover.c'"):
+        check_run(bad, None)

@@ -42,6 +42,7 @@ from ..certificate import (
     Spread,
     certify,
     check_run,
+    check_states,
     in_certified_set,
     load_certificate,
     plant_perturbation,
@@ -100,8 +101,10 @@ def prepare(preset, controllers, certificate, *, spread=None, sample_from: str =
     ParameterError
         No "hybrid" among ``controllers``, an unknown ``sample_from``, a certificate whose horizon is shorter
         than ``duration``, ``spread`` given with a certificate file.
+        A certificate whose cover's bounds are not those of its spread, or whose sampled states are not this
+        campaign's reference's (:func:`hybridctl.certificate.check_states`).
     ModelMismatchError
-        A certificate for another robot, or another nv.
+        A certificate for another robot, another nv or another nominal model.
     InfeasibleDesign
         A certificate without P ((17) fails even for a small fraction of the spread).
     """
@@ -124,6 +127,8 @@ def prepare(preset, controllers, certificate, *, spread=None, sample_from: str =
     else:
         raise ParameterError(f"certificate must be 'auto', a file path or a Certificate, got {certificate!r}")
     _check(cert, robot, nominal, duration)
+    if not (isinstance(certificate, (str, Path)) and str(certificate) == "auto"):  # its bounds cover these runs' states
+        check_states(cert, preset_reference(preset, nominal) if reference is None else reference)
     return CertifiedCampaign(cert, sample_from)
 
 

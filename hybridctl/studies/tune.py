@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._io import atomic_write, write_json
+from .._io import atomic_write, read_bounded, write_json
 from ..errors import CampaignError, HybridCtlError, OptionalDependencyError, ParameterError
 from ..experiment import Experiment
 from . import _pool, _store
@@ -398,9 +398,7 @@ def _inspect(out: Path, cfg: dict, resume: bool, force: bool) -> str:
         return "new"
     if force:
         return "force"
-    meta = None
-    with contextlib.suppress(OSError, ValueError, RecursionError):  # unreadable: not a study (named below)
-        meta = json.loads((out / "tune.json").read_text(encoding="utf-8"))
+    meta = _read_meta(out / "tune.json", resume)
     if resume:
         if not isinstance(meta, dict) or meta.get("config") != cfg:
             old = meta.get("config") if isinstance(meta, dict) else None
@@ -413,13 +411,59 @@ def _inspect(out: Path, cfg: dict, resume: bool, force: bool) -> str:
                         "to overwrite")
 
 
+MAX_META_BYTES = 16 * 2**20
+"""The largest tune.json read (a study's is a few kB)."""
+
+
+def _read_meta(path: Path, resume: bool):
+    """tune.json's content, read bounded (a FIFO, a device or a huge file is not read); None when it is not JSON.
+    With ``resume`` an unreadable one is a CampaignError naming it."""
+    try:
+        return json.loads(read_bounded(path, MAX_META_BYTES, what="a study's tune.json").decode("utf-8"))
+    except (ValueError, RecursionError):  # garbage, not UTF-8, nested too deep: not a study (said by the caller)
+        return None
+    except OSError as exc:
+        if resume or not isinstance(exc, FileNotFoundError):
+            raise CampaignError(f"{'--resume: ' if resume else ''}cannot read {str(path)!r}: "
+                                f"{exc.strerror or exc}") from None
+        return None
+
+
 def _load(path: Path, log) -> dict:
     """The records of evaluations.jsonl by key (the first of repeats); a cut last line is dropped (rewritten)."""
     return _store.repair(path, _evaluation_key, log)
 
 
+_STAGES = ("default", "trial", "tuned")
+
+
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
 def _evaluation_key(rec: dict):
-    return rec["key"] if isinstance(rec.get("key"), str) else None
+    """A record's key, or None for a line that is not a well-formed record of a study (dropped, its run done
+    again): every field the study reads typed, and the key the record's own stage, controller, seed, trial, split
+    and plant (an edited folder is untrusted)."""
+    key = rec.get("key")
+    if not isinstance(key, str) or key.count("|") != 5:
+        return None
+    ok = (rec.get("stage") in _STAGES and isinstance(rec.get("controller"), str) and rec.get("split") in
+          ("train", "test") and isinstance(rec.get("plant"), int) and not isinstance(rec.get("plant"), bool)
+          and isinstance(rec.get("point"), dict) and rec.get("status") in ("ok", "diverged", "error")
+          and isinstance(rec.get("diverged"), bool) and isinstance(rec.get("design", {}), dict)
+          and all(_number(v) for v in rec.get("design", {}).values()))
+    if ok and rec["status"] != "error":
+        ok = (_number(rec.get("L2w")) and _number(rec.get("chattering")) and isinstance(rec.get("L2"), list)
+              and all(_number(v) for v in rec["L2"]))
+    if not ok:
+        return None
+    try:
+        same = key == _key(rec["stage"], rec["controller"], rec.get("sampler_seed"), rec.get("trial"), rec["split"],
+                           rec["plant"])
+    except (TypeError, ValueError):
+        return None
+    return key if same else None
 
 
 def resume_command(cfg: dict, out) -> str:

@@ -711,6 +711,78 @@ def resolve_source(source) -> _Source:
 HOME_POSTURES = ("home", "default", "ready", "half_sitting", "standing", "neutral", "zero")
 
 
+MAX_SRDF_BYTES = 16 * 2**20
+"""The largest SRDF file read (example-robot-data's are at most a few hundred kB)."""
+
+MAX_POSTURE_VALUE = 1e4
+"""The largest |value| [rad or m] an SRDF posture may give a joint (a posture, not an overflow)."""
+
+
+def read_srdf(path) -> object:
+    """The root ``<robot>`` element of an SRDF file, read as an untrusted input: a regular file of at most
+    :data:`MAX_SRDF_BYTES`, parsed by lxml without entities, DTD loading or network (Pinocchio is handed the
+    checked text, never the file). ModelNotFoundError (unreadable) or URDFError (not an SRDF), one line."""
+    from lxml import etree
+
+    from ._io import read_bounded
+
+    try:
+        data = read_bounded(path, MAX_SRDF_BYTES, what="an SRDF file")
+    except OSError as exc:
+        raise ModelNotFoundError(f"cannot read the SRDF {str(path)!r}: {exc.strerror or exc}") from None
+    parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False)
+    try:
+        root = etree.fromstring(data, parser)
+    except etree.XMLSyntaxError as exc:
+        raise URDFError(f"the SRDF {str(path)!r} is not readable XML: {exc}") from None
+    if root is None or root.tag != "robot":
+        raise URDFError(f"the SRDF {str(path)!r} has no <robot> root element")
+    return root
+
+
+def _srdf_text(root) -> str:
+    from lxml import etree
+
+    return etree.tostring(root, encoding="unicode")
+
+
+def _srdf_numbers(text, counts: tuple | None):
+    """``text`` as finite numbers of magnitude at most :data:`MAX_POSTURE_VALUE` (as many as one of ``counts``), else
+    None."""
+    try:
+        values = [float(x) for x in str(text).split()]
+    except ValueError:
+        return None
+    if not values or (counts is not None and len(values) not in counts):
+        return None
+    return values if all(abs(v) <= MAX_POSTURE_VALUE for v in values) else None  # nan fails too
+
+
+def _check_postures(model: pin.Model, root, path) -> None:
+    """Every ``<group_state>`` joint value is what Pinocchio reads right: as many finite numbers as the joint has
+    configuration entries (Pinocchio prints "Could not read joint config" and goes on otherwise)."""
+    for gs in root.iterfind("group_state"):
+        for j in gs.iterfind("joint"):
+            name, value = j.get("name"), j.get("value")
+            if name is None or value is None:
+                continue  # Pinocchio refuses these itself (warned as an SRDF that does not fit)
+            jid = model.getJointId(name) if model.existJointName(name) else None
+            counts = None if jid is None else tuple(sorted({model.nqs[jid], model.nvs[jid]}))  # a continuous joint:
+            if _srdf_numbers(value, counts) is None:  # its angle, or (cos, sin)
+                want = "its" if counts is None else " or ".join(map(str, counts))
+                raise URDFError(f"the SRDF {str(path)!r}: posture {gs.get('name')!r} gives joint {name!r} the value "
+                                f"{value!r}; expected {want} finite number(s) of magnitude <= {MAX_POSTURE_VALUE:g}")
+
+
+def _check_rotor_params(root, path) -> None:
+    for j in root.iterfind("rotor_params/joint"):
+        for attr in ("mass", "gear_ratio"):
+            value = j.get(attr)
+            if value is not None and (_srdf_numbers(value, (1,)) is None or float(value) < 0):
+                raise URDFError(f"the SRDF {str(path)!r}: the rotor parameter {attr} of joint {j.get('name')!r} is "
+                                f"{value!r}; expected a finite number >= 0")
+
+
 def _home_from_srdf(model: pin.Model, srdf: str, posture: str = "") -> np.ndarray | None:
     """The SRDF's ``posture``; else (or when none is asked, ``""``) one of :data:`HOME_POSTURES`, else its first
     by name. A posture asked for and missing, or a choice among postures none of which is home-like, is warned
@@ -718,8 +790,18 @@ def _home_from_srdf(model: pin.Model, srdf: str, posture: str = "") -> np.ndarra
     if not srdf:
         return None
     try:
-        pin.loadReferenceConfigurations(model, srdf, False)
-    except (RuntimeError, ValueError, IndexError) as exc:
+        root = read_srdf(srdf)  # unreadable (a FIFO, a device, too large): ModelNotFoundError, raised
+    except URDFError as exc:  # not XML: as Pinocchio's refusal of it, warned
+        root, why = None, exc
+    if root is not None:
+        _check_postures(model, root, srdf)  # a value Pinocchio would misread: URDFError, raised
+        try:
+            pin.loadReferenceConfigurationsFromXML(model, _srdf_text(root), False)
+            why = None
+        except (RuntimeError, ValueError, IndexError) as exc:
+            why = exc
+    if why is not None:
+        exc = why
         warnings.warn(f"the SRDF {srdf!r} does not fit the model ({exc}); the home posture is the neutral one",
                       ModelWarning, stacklevel=3)
         return None
@@ -761,6 +843,7 @@ def _apply_srdf(full: pin.Model, srdf: str, rotor_parameters: bool) -> np.ndarra
     srdf_file, _, posture = srdf.partition("#")
     home = _home_from_srdf(full, srdf_file, posture) if srdf_file else None
     if srdf_file and rotor_parameters:
+        _check_rotor_params(read_srdf(srdf_file), srdf_file)
         try:
             pin.loadRotorParameters(full, srdf_file, False)
         except (RuntimeError, ValueError, IndexError) as exc:

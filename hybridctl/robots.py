@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import ModelNotFoundError, ParameterError, in_callers_terms
+from .errors import ModelNotFoundError, ParameterError, URDFError, in_callers_terms
 from .models import build_from_urdf, erd_robot_names, load_model, read_urdf_facts, resolve_source
 from .plants.unmodelled import UNMODELLED_KEYS
 
@@ -222,13 +222,13 @@ POSTURES = ("default", "neutral", "home", "half_sitting", "standing", "ready", "
 
 def _srdf_posture(srdf: str) -> str:
     """The SRDF ``<group_state>`` to use as home (:data:`POSTURES`), "" when there is none."""
-    from lxml import etree
+    from .models import read_srdf
 
     try:
-        names = [g.get("name") for g in etree.parse(srdf).getroot().iterfind("group_state")]
-    except (etree.XMLSyntaxError, OSError) as exc:
-        raise ModelNotFoundError(f"{in_callers_terms('srdf', '--srdf')} {srdf!r} is not a readable SRDF file: {exc}") \
-            from None
+        names = [g.get("name") for g in read_srdf(srdf).iterfind("group_state")]  # bounded, a regular file only
+    except (ModelNotFoundError, URDFError) as exc:
+        raise type(exc)(f"{in_callers_terms('srdf', '--srdf')} {srdf!r} is not a readable SRDF file: "
+                        f"{str(exc).split(': ', 1)[-1]}") from None
     return next((p for p in POSTURES if p in names), names[0] if names else "")
 
 
@@ -236,11 +236,11 @@ def _srdf_group_joints(srdf: str) -> set[str]:
     """Joints of the SRDF groups whose name looks like a gripper or hand (``<group name="...hand..."``)."""
     if not srdf or not Path(srdf).is_file():
         return set()
-    from lxml import etree
+    from .models import read_srdf
 
     try:
-        root = etree.parse(srdf).getroot()
-    except (etree.XMLSyntaxError, OSError):
+        root = read_srdf(srdf)
+    except (ModelNotFoundError, URDFError):
         return set()
     return {j.get("name") for g in root.iterfind("group") if GRIPPER_PATTERN.search(g.get("name", ""))
             for j in g.iterfind("joint") if j.get("name")}

@@ -1205,8 +1205,9 @@ def design_hinf(
         feasible uncertainty scale for the other parameters fixed. Never raised when a P
         satisfying (17) strictly is found in numpy (stabilising solutions of 𝓛(P) = −τI).
     SolverError
-        Every solver failed, or returned a P that fails the numpy verification although (17) is
-        feasible (the message then says so and quotes the certificate).
+        Every solver failed and no P verified in numpy was found either. (Where the margin design fails
+        numerically but a stabilising solution of 𝓛(P) = −τI verifies, that P is returned, its ``status``
+        saying so.)
     ParameterError, ShapeError
         Invalid input (non-Hurwitz A0, Q or R not SPD, non-positive γ, ξ, μ, ζ, wrong shapes).
 
@@ -1432,11 +1433,28 @@ def _design_margin(req: _Request) -> HinfDesign:
         infeasible_claims.append(rest[0])
         if rest[1]:
             break
+    why = "; ".join(infeasible_claims or failures)
+    fallback = _fallback(req, why)  # (17) feasible, a P verified in numpy: returned, not a SolverError
+    if fallback is not None:
+        return fallback
     if infeasible_claims:
-        claims = "; ".join(infeasible_claims)
-        raise _feasible_but(req.s, req.gamma, req.rtol, f"the margin design failed: {claims}") or InfeasibleDesign(
-            _infeasible_message(req.s, req.gamma, claims))
-    raise SolverError("no solver produced a verified P for (17): " + "; ".join(failures))
+        raise InfeasibleDesign(_infeasible_message(req.s, req.gamma, why))
+    raise SolverError("no solver produced a verified P for (17): " + why)
+
+
+def _fallback(req: _Request, why: str) -> HinfDesign | None:
+    """The margin design failed numerically (a nearly singular Q̄ = Q + μ⁻²E_aᵀE_a, e.g. Q = 1e-12 I with a rank-one
+    E_a, sends the X = P⁻¹ centre off to infinity): the verified stabilising solution of 𝓛(P) = −τI of largest τ
+    tried (:func:`_certificate`), with the failure in its status; None when there is none."""
+    cert = _certificate(req.s, req.gamma, req.rtol)
+    if cert is None:
+        return None
+    P, tau = cert
+    ok, residual, reason = _check(req.s, P, req.gamma, req.rtol)
+    if not ok:
+        return None
+    return _result(req, P, residual, f"the margin design failed numerically ({why}); fell back to the verified "
+                   f"stabilising solution of 𝓛(P) = −{tau:.3g}·I", "hamiltonian", math.nan)
 
 
 _DESIGNERS = {"margin": _design_margin, "boundary": _design_boundary, "surface": _design_surface}

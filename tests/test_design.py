@@ -15,7 +15,7 @@ from hypothesis import strategies as st
 
 import hybridctl as hc
 from hybridctl import design as hd
-from hybridctl.errors import HybridCtlError, InfeasibleDesign, ParameterError, ShapeError, SolverError
+from hybridctl.errors import HybridCtlError, InfeasibleDesign, ParameterError, ShapeError
 
 # The paper's Sect. 4.1, Step 1–2 (the second "E_a" is E_b).
 PAPER = dict(n=2, Kp=100, Kv=50, Q=20, R=10, D=[0, 0, 5, 5], Ea=[0, 0, 10, 10], Eb=[1, 1], xi=1, mu=1, zeta=1)
@@ -795,8 +795,9 @@ def test_design_is_scale_invariant(case, c):
 def test_small_Q_is_never_infeasible(case, q):
     """P₂₀ (designed at Q = 20) satisfies (17) for every smaller Q, so no objective may raise InfeasibleDesign.
 
-    'boundary' and 'surface' return a verified P; 'margin' (the X = P⁻¹ centre, which moves off to
-    X → ∞ as Q̄ = Q + E_aᵀE_a becomes singular) returns one or raises SolverError saying (17) is feasible.
+    Every objective returns a verified P: 'margin' (the X = P⁻¹ centre, which moves off to X → ∞ as
+    Q̄ = Q + E_aᵀE_a becomes singular) falls back to a verified stabilising Riccati point (it raised SolverError
+    saying (17) is feasible before issue 24).
     """
     base = SCALE_CASES[case]
     P20 = hd.design_hinf(**base).P
@@ -804,19 +805,19 @@ def test_small_Q_is_never_infeasible(case, q):
     cert, qbar = _hand_residual(P20, kw)
     assert cert < 0
     for objective in hd.OBJECTIVES:
-        try:
-            d = hd.design_hinf(**kw, objective=objective)
-        except SolverError as exc:
-            assert objective == "margin" and case == "small", (objective, case, str(exc))
-            continue
+        d = hd.design_hinf(**kw, objective=objective)
         res, _ = _hand_residual(d.P, kw)
         assert res <= 1e-7 * qbar and np.linalg.eigvalsh(d.P).min() > 0
 
 
-def test_feasible_but_failed_says_so():
-    """Q = 1e-12 with E_a = [0, 0, 2, 2]: 'margin' cannot centre in X, and its error quotes a verified P."""
-    with pytest.raises(SolverError, match=r"\(17\) is feasible \(P with 𝓛\(P\) = −"):
-        hd.design_hinf(**dict(SMALL, Q=1e-12), gamma=PAPER_GAMMA)
+def test_feasible_but_failed_falls_back_and_says_so():
+    """Q = 1e-12 with E_a = [0, 0, 2, 2]: 'margin' cannot centre in X; it returns the verified P its error used to
+    quote (issue 24: it raised SolverError "(17) is feasible (P with 𝓛(P) = −0.8·I ...)"), and says so."""
+    kw = dict(SMALL, Q=1e-12)
+    d = hd.design_hinf(**kw, gamma=PAPER_GAMMA)
+    assert "fell back to the verified stabilising solution of 𝓛(P) = −" in d.status and d.solver == "hamiltonian"
+    res, _ = _hand_residual(d.P, dict(kw, gamma=PAPER_GAMMA))
+    assert res < 0 and np.linalg.eigvalsh(d.P).min() > 0
 
 
 @pytest.mark.parametrize("R", [0.01, 0.1, 1.0, 100.0, 1e4, 1e6])
@@ -836,3 +837,18 @@ def test_R_over_decades(R):
             continue
         res, _ = _hand_residual(d.P, kw)
         assert res <= 1e-7 * qbar and np.linalg.eigvalsh(d.P).min() > 0
+
+
+@pytest.mark.parametrize("Q", [1e-6, 1e-9, 1e-12])
+@pytest.mark.parametrize("size", [2.0, 0.01])
+def test_the_default_objective_returns_a_verified_P_where_17_is_feasible_at_a_tiny_Q(Q, size):
+    """Issue 24: at Q = 1e-6 and 1e-12 the margin design raised SolverError although its own message said a P
+    verified in numpy exists ((17) feasible); now that P is returned, its status says the margin design fell back."""
+    from hybridctl.certificate import lmi17_residual
+
+    D, Ea, Eb = [0, 0, 1, 1], [0, 0, size, size], [size, size]
+    d = hd.design_hinf(n=2, Kp=100, Kv=50, Q=Q, R=10, D=D, Ea=Ea, Eb=Eb, gamma=0.4)
+    residual = lmi17_residual(d.P, Kp=100 * np.eye(2), Kv=50 * np.eye(2), Q=Q * np.eye(4), R=10 * np.eye(2),
+                              D=np.array(D, float).reshape(4, 1), Ea=np.array(Ea, float).reshape(1, 4),
+                              Eb=np.array(Eb, float).reshape(1, 2), gamma=0.4, xi=1.0, mu=1.0, zeta=1.0)
+    assert np.linalg.eigvalsh(d.P).min() > 0 and residual < 0, (residual, d.status)

@@ -259,16 +259,12 @@ class _Pool:
             self._remote = self._ray.remote(num_cpus=1)(evaluate)
         elif workers > 1:
             import multiprocessing as mp
-            import signal
             from concurrent.futures import ProcessPoolExecutor
 
 
-            old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-            try:
+            with _pool.deferred_sigint():
                 self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                                  initializer=_pool.worker_init)
-            finally:
-                signal.pthread_sigmask(signal.SIG_SETMASK, old)
         else:
             self._pool = None
 
@@ -281,7 +277,10 @@ class _Pool:
         if self.backend == "ray":
             self.pending[self._remote.remote(task)] = task["key"]
         elif self._pool is not None:
-            self.pending[self._pool.submit(evaluate, task)] = task["key"]
+            # a spawn pool starts a worker at a submit: with SIGINT blocked, so that the worker starts with it
+            # blocked (until its initializer ignores it) and a Ctrl-C while it imports is the parent's alone
+            with _pool.deferred_sigint():
+                self.pending[self._pool.submit(evaluate, task)] = task["key"]
         else:
             self._queue.append(task)
             self._count += 1
@@ -673,20 +672,23 @@ def _execute(out, cfg, scen, preset, studies, records, backend, workers, address
     write_json(out / "tune.json", {"config": cfg, "status": "incomplete", "pid": os.getpid()}, what="the study status")
     t0 = time.perf_counter()
     writer = _store.Records(out / "evaluations.jsonl")
-    pool = _Pool(backend, workers, address)
-    run = _Run(cfg, scen, preset, records, writer, pool, log)
+    pool = run = None
     finished = False
     try:
+        pool = _Pool(backend, workers, address)  # a Ctrl-C while the pool starts is an interrupted study too
+        run = _Run(cfg, scen, preset, records, writer, pool, log)
         run.drive(studies)
         finished = True
     except KeyboardInterrupt:
         with contextlib.suppress(HybridCtlError):
             write_json(out / "tune.json", {"config": cfg, "status": "incomplete", "stopped": "interrupted"},
                        what="the study status")
-        raise KeyboardInterrupt(f"{len(run.records)} runs are recorded in {out / 'evaluations.jsonl'}; continue "
+        held = len(run.records) if run is not None else len(records)
+        raise KeyboardInterrupt(f"{held} runs are recorded in {out / 'evaluations.jsonl'}; continue "
                                 f"with: {resume_command(cfg, out)}") from None
     finally:
-        pool.close(finished)
+        if pool is not None:
+            pool.close(finished)
         writer.close()
     wall = time.perf_counter() - t0
     results = summarize(run, studies)

@@ -315,6 +315,28 @@ def preset_initial_state(preset, model=None, *, reference=None):
 SETTLE = 1.0
 
 
+MAX_ARMATURE_RATIO = 1e3
+"""The largest unmodelled armature [kg·m²] of a joint, in units of the arm's largest joint-space inertia (the largest
+diagonal entry of M0(q) at the home posture, its own armature included): a reflected rotor inertia a thousand
+times the whole arm's is another machine (1e30 kg·m² ran to the end with an arm that did not move)."""
+
+
+def _check_armature(nominal, unmodelled) -> None:
+    """Refuse an unmodelled armature above :data:`MAX_ARMATURE_RATIO` times the arm's inertia (ParameterError)."""
+    from .plants import unmodelled_spec
+
+    spec = unmodelled_spec(unmodelled, nominal.dof_names)
+    if spec is None or not np.any(spec.armature):
+        return
+    scale = float(np.max(np.diag(nominal.mass_matrix(np.asarray(nominal.q_home, dtype=float)))))
+    limit = MAX_ARMATURE_RATIO * scale
+    j = int(np.argmax(spec.armature))
+    if spec.armature[j] > limit:
+        raise ParameterError(f"unmodelled armature {float(spec.armature[j]):g} kg·m² for joint "
+                             f"{nominal.dof_names[j]!r} is above {limit:.4g} kg·m², {MAX_ARMATURE_RATIO:g} times the "
+                             f"arm's largest joint inertia ({scale:.4g} kg·m², M0 at the home posture)")
+
+
 def _from_preset(preset, seed: int = 0, *, actual=None, load_geometry: bool = False, T: float | None = None,
                  dt: float = 1e-3, torque_limits: bool | None = None, plant: str = "pinocchio",
                  unmodelled=None, substeps: int | None = None, reference=None, **perturbation):
@@ -329,6 +351,7 @@ def _from_preset(preset, seed: int = 0, *, actual=None, load_geometry: bool = Fa
     length, the arm starts on it, and the default horizon is its ``end_time`` plus :data:`SETTLE`.
     """
     nominal = preset.nominal(load_geometry=load_geometry)
+    _check_armature(nominal, unmodelled)
     horizon = preset.T
     if reference is None:
         ref = preset_reference(preset, nominal)

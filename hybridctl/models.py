@@ -288,6 +288,11 @@ class _UrdfFacts:
         return static
 
 
+MAX_LINKS = 5000
+"""The most ``<link>`` (and ``<joint>``) elements a URDF may have: an arm has tens, a humanoid with its sensor
+frames a few hundred; 300 000 took Pinocchio's parser minutes. Counted by lxml, before Pinocchio sees the file."""
+
+
 def read_urdf_facts(path: Path) -> _UrdfFacts:
     from lxml import etree
 
@@ -295,6 +300,11 @@ def read_urdf_facts(path: Path) -> _UrdfFacts:
         root = etree.parse(str(path)).getroot()
     except (etree.XMLSyntaxError, OSError) as exc:
         raise URDFError(f"{str(path)!r} is not a readable XML file: {exc}") from exc
+    for tag in ("link", "joint"):
+        count = sum(1 for _ in root.iterchildren(tag))
+        if count > MAX_LINKS:
+            raise URDFError(f"{str(path)!r} has {count} <{tag}> elements, more than the {MAX_LINKS} hybridctl reads "
+                            "(a robot arm has tens)")
     links = {lk.get("name"): lk.find("inertial") for lk in root.iterfind("link")}
     joints = []
     for j in root.iterfind("joint"):

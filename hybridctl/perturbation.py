@@ -361,12 +361,20 @@ def _write_atomic(path: Path, data: bytes) -> None:
 # ------------------------------------------------------------------------------------------------
 # Parameter handling
 # ------------------------------------------------------------------------------------------------
+MAX_SCALE = 100.0
+"""The largest factor (and 1/MAX_SCALE the smallest) a link's mass, length or inertia may be scaled by: a factor
+outside [0.01, 100] makes another machine, not a perturbed arm (a 1e30-times-longer link simulated to the end)."""
+
+
 def _factor(value, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ParameterError(f"{what} must be a finite number > 0, got {value!r}")
     x = float(value)
     if not np.isfinite(x) or x <= 0:
         raise ParameterError(f"{what} must be finite and > 0, got {value!r}")
+    if not 1.0 / MAX_SCALE <= x <= MAX_SCALE:
+        raise ParameterError(f"{what} must be in [{1.0 / MAX_SCALE:g}, {MAX_SCALE:g}] (a factor that keeps the arm "
+                             f"physical), got {value!r}")
     return x
 
 
@@ -943,4 +951,4 @@ def _record(nominal, src: Path, src_bytes: bytes, inputs: dict, seed_used, per_l
     return record
 
 
-__all__ = ["perturb", "inertia_is_physical", "cache_dir", "INERTIA_TOL"]
+__all__ = ["perturb", "inertia_is_physical", "cache_dir", "INERTIA_TOL", "MAX_SCALE"]

@@ -18,6 +18,7 @@ import numpy as np
 from .._io import check_output_folder, write_json
 from ..errors import FrameNotFoundError, ParameterError
 from ..experiment import Experiment
+from ..perturbation import MAX_SCALE
 from ..plants import parse_unmodelled
 from ._settings import check_horizon, seed_value
 
@@ -41,6 +42,9 @@ def parse_perturb(spec: str) -> dict:
             out["payload"], out["payload_frame"] = _number(mass, "payload"), frame.strip()
         elif key in PERTURB_KEYS:
             out[PERTURB_KEYS[key]] = _seed(val) if key == "seed" else _number(val, key)
+            if key in ("mass", "length", "inertia") and not 1 / MAX_SCALE <= out[PERTURB_KEYS[key]] <= MAX_SCALE:
+                raise ParameterError(f"--perturb {key}={val.strip()} must be in [{1 / MAX_SCALE:g}, {MAX_SCALE:g}] "
+                                     "(a factor that keeps the arm physical)")
         else:
             raise ParameterError(f"unknown --perturb key {key!r}; valid keys: {sorted([*PERTURB_KEYS, 'payload'])}")
     return out

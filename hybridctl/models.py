@@ -743,8 +743,8 @@ def read_srdf(path) -> object:
     parser = etree.XMLParser(resolve_entities=False, no_network=True, load_dtd=False)
     try:
         root = etree.fromstring(data, parser)
-    except etree.XMLSyntaxError as exc:
-        raise URDFError(f"the SRDF {str(path)!r} is not readable XML: {exc}") from None
+    except etree.XMLSyntaxError as exc:  # lxml's message may hold a newline (a NUL character): one line
+        raise URDFError(f"the SRDF {str(path)!r} is not readable XML: {' '.join(str(exc).split())}") from None
     if root is None or root.tag != "robot":
         raise URDFError(f"the SRDF {str(path)!r} has no <robot> root element")
     return root

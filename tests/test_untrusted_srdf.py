@@ -103,16 +103,44 @@ def _srdfs(draw):
     return text
 
 
+def _hang(*_):
+    raise TimeoutError("the SRDF reader hung")
+
+
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(text=_srdfs())
 def test_property_mutated_srdfs_load_or_raise_one_line_errors(tmp_path, capfd, text):
-    path = tmp_path / "s.srdf"
+    """Through the command line's path (``--urdf`` with ``--srdf``: the preset's posture choice, its gripper groups,
+    the model's home posture): only one-line library errors, no hang (an alarm), bounded memory (the peak RSS)."""
+    import hashlib
+    import resource
+    import signal
+
+    path = tmp_path / f"{hashlib.sha256(text.encode('utf-8', 'surrogatepass')).hexdigest()[:12]}.srdf"
     path.write_bytes(text.encode("utf-8", "surrogatepass"))
     capfd.readouterr()
+    old = signal.signal(signal.SIGALRM, _hang)
+    signal.alarm(60)
     try:
-        robot = _load(path)
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            robot = generic_preset(str(URDF), srdf=str(path)).nominal()
     except HybridCtlError as exc:
         assert str(exc) and "\n" not in str(exc)
     else:
         assert np.all(np.isfinite(robot.q_home)) and np.all(np.abs(robot.q_home) <= 1e4)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
     assert "Could not read" not in capfd.readouterr().err  # Pinocchio never misreads what it is given
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss < 3 * 2**20  # kB: under 3 GiB
+
+
+def test_an_srdf_with_a_nul_character_is_one_line(tmp_path):
+    """Found by the property test (hypothesis' CI profile): lxml's message for a NUL character holds a newline,
+    which the old reader printed as is (a two-line error)."""
+    path = tmp_path / "nul.srdf"
+    path.write_bytes(b"<\x00?xml version='1.0'?><robot/>")
+    with pytest.raises(HybridCtlError) as info:
+        generic_preset(str(URDF), srdf=str(path)).nominal()
+    assert "\n" not in str(info.value) and "SRDF" in str(info.value)

@@ -131,10 +131,24 @@ def _folders(draw, good, text):
                                                                    HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(data=st.data())
 def test_property_mutated_tune_folders_resume_or_refuse_in_one_line(study, tmp_path, capsys, data):
+    import resource
+    import signal
+
     recs, meta = data.draw(_folders(study[1], study[2]))
     folder = _copy(study, tmp_path, recs, meta)
     capsys.readouterr()
-    rc, err = _resume(folder, capsys)
+
+    def hang(*_):
+        raise TimeoutError("tune --resume hung on a mutated folder")
+
+    old = signal.signal(signal.SIGALRM, hang)
+    signal.alarm(120)
+    try:
+        rc, err = _resume(folder, capsys)
+    finally:
+        signal.alarm(0)
+        signal.signal(signal.SIGALRM, old)
+    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss < 3 * 2**20  # kB: the peak stays under 3 GiB
     assert "Traceback" not in err, err
     if rc == 0:
         results = json.loads((folder / "results.json").read_text())

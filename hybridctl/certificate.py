@@ -1293,6 +1293,36 @@ def check_states(c: Certificate, reference) -> None:
                                "--out FILE)")
 
 
+_RUN_TOL = 1e-3
+"""How far [rad, rad/s] a cover's state may lie from the one rebuilt from a run's recorded reference (the nearest
+sample, stepped to the state's time with v_d and a_d): far below what would change the bounds."""
+
+
+def _states_on_run(c: Certificate, result) -> None:
+    """The cover's states at times within ``result``'s are its recorded reference's (q_d, v_d) moved by the
+    state's error draw; else ParameterError naming ``cover.q`` or ``cover.v`` (:func:`check_states` for a run)."""
+    cov = c.cover
+    if cov is None or cov.q is None or c.horizon is None:
+        return
+    robot = as_robot_model(c.nominal)
+    times, errors = _state_draws(np.random.default_rng(cov.seed), c.horizon, c.box, cov.n_states, robot.nv)
+    t = np.asarray(result.t, dtype=float)
+    for k, (tk, (e, ed)) in enumerate(zip(times, errors)):
+        if not t[0] <= tk <= t[-1]:
+            continue
+        i = int(np.clip(np.searchsorted(t, tk), 1, len(t) - 1))
+        i = i if abs(t[i] - tk) <= abs(t[i - 1] - tk) else i - 1
+        h = float(tk - t[i])
+        v_ref = np.asarray(result.v_d[i], float) + h * np.asarray(result.a_d[i], float)
+        q_ref = pin.integrate(robot.model, np.asarray(result.q_d[i], float),
+                              h * np.asarray(result.v_d[i], float) + 0.5 * h * h * np.asarray(result.a_d[i], float))
+        dq = pin.difference(robot.model, pin.integrate(robot.model, q_ref, e), np.asarray(cov.q[k], float))
+        for name, gap in (("cover.q", np.abs(dq).max()), ("cover.v", np.abs(v_ref + ed - cov.v[k]).max())):
+            if not gap <= _RUN_TOL:
+                raise _field(name, f"state {k} (t = {tk:.6g} s) is {gap:.3g} away from the run's reference there: the "
+                                   "certificate's cover was sampled along another motion, horizon or box than this run")
+
+
 def _verify_weights(c: Certificate, n: int):
     """Kp, Kv (A0 Hurwitz), Q, R SPD, ξ, μ, ζ, γ, s, ε finite > 0 (:func:`verify_certificate`)."""
     from .controllers.ctc import check_gains
@@ -1497,6 +1527,7 @@ def check_run(cert: Certificate, result, *, actual=None) -> dict:
     if cert.P is None:
         raise InfeasibleDesign(f"the certificate for {cert.robot!r} has no P (nothing is certified)")
     verify_certificate(cert)  # a certificate that does not verify is never reported "covered"
+    _states_on_run(cert, result)  # ... nor one whose cover was sampled along another motion than the run's
     nominal = as_robot_model(cert.nominal)
     m, d = nominal.model, nominal.model.createData()
     N = len(result.tau_d)

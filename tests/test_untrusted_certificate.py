@@ -291,3 +291,22 @@ def test_a_spread_inflated_in_memory_is_never_reported_covered(good, nominal):
     bad = dataclasses.replace(cert, spread=big, certified_spread=big, cover=dataclasses.replace(cert.cover, spread=big))
     with pytest.raises(ParameterError, match="'cover.b'|'cover.c'"):
         check_run(bad, None)
+
+
+def test_check_run_refuses_a_certificate_sampled_along_another_motion(nominal):
+    """check_run (the library's path, no campaign to check the states against): a certificate whose cover was
+    sampled along a still arm says nothing about a run along the preset's moving reference (before: reported)."""
+    ref = ex.preset_reference(TWO, nominal)
+    q0, v0, _ = ref(0.0)
+
+    def still(t):
+        return np.asarray(q0, float), np.zeros(2), np.zeros(2)
+
+    kw = dict(gains=(TWO.Kp, TWO.Kv), horizon=2.0, states=12, plants=20, try_gains=())
+    along = certify(nominal, Spread(mass=0.05, com=0.002), ref, **kw)
+    other = certify(nominal, Spread(mass=0.05, com=0.002), still, **kw)
+    r = hc.simulate(nominal, hc.HybridController(nominal, **along.controller_keywords()), ref, 1.0, q0=q0, v0=v0)
+    assert check_run(along, r, actual=nominal)["in_box"]  # its own reference: checked as before
+    with pytest.raises(ParameterError, match="'cover.q'|'cover.v'") as info:
+        check_run(other, r, actual=nominal)
+    assert "\n" not in str(info.value)

@@ -366,6 +366,10 @@ MAX_SCALE = 100.0
 outside [0.01, 100] makes another machine, not a perturbed arm (a 1e30-times-longer link simulated to the end)."""
 
 
+MAX_COM_SHIFT = 2.0
+"""The largest CoM shift [m] per axis (``com_shift``, ``com_spread``): more than an arm's links are long."""
+
+
 def _factor(value, what: str) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
         raise ParameterError(f"{what} must be a finite number > 0, got {value!r}")
@@ -614,6 +618,10 @@ def perturb(
     # -- parameters -------------------------------------------------------------------------------
     factors = _link_factors(links, mass_scale, length_scale, inertia_scale, com_shift, mass_spread, com_spread, seed)
     m_pay = positive(payload, "payload", allow_zero=True)
+    arm_mass = float(sum(inertia.mass for inertia in nominal.model.inertias))
+    if m_pay > MAX_SCALE * arm_mass:
+        raise ParameterError(f"payload={m_pay!r} kg is more than {MAX_SCALE:g} times the arm's mass ({arm_mass:.4g} "
+                             "kg): not a payload the arm can carry")
     frame_link = None
     if payload_frame is not None:
         frame_link = _resolve_payload_frame(payload_frame, links, joints)
@@ -797,12 +805,19 @@ def _link_factors(links, mass_scale, length_scale, inertia_scale, com_shift, mas
             raise ParameterError(f"com_shift must be a dict {{link: (dx, dy, dz)}} [m], got {com_shift!r}")
         _check_links(com_shift, links, "com_shift")
         shifts = {k: as_vector(v, 3, f"com_shift[{k!r}]") for k, v in com_shift.items()}
+        for k, v in shifts.items():
+            if not np.all(np.abs(v) <= MAX_COM_SHIFT):
+                raise ParameterError(f"com_shift[{k!r}] must be at most {MAX_COM_SHIFT:g} m per axis (a CoM inside an "
+                                     f"arm's reach), got {v.tolist()}")
     sigma_m = positive(mass_spread, "mass_spread", allow_zero=True)
     if sigma_m >= 1.0:
         raise ParameterError(
             f"mass_spread must be in [0, 1) so that every factor stays > 0, got {mass_spread!r}"
         )
     rho_c = positive(com_spread, "com_spread", allow_zero=True)
+    if rho_c > MAX_COM_SHIFT:
+        raise ParameterError(f"com_spread must be at most {MAX_COM_SHIFT:g} m (a CoM inside an arm's reach), got "
+                             f"{com_spread!r}")
     seed_used = _seed(seed, needed=sigma_m > 0 or rho_c > 0)
     n = len(links)
     if sigma_m > 0 or rho_c > 0:
@@ -951,4 +966,4 @@ def _record(nominal, src: Path, src_bytes: bytes, inputs: dict, seed_used, per_l
     return record
 
 
-__all__ = ["perturb", "inertia_is_physical", "cache_dir", "INERTIA_TOL", "MAX_SCALE"]
+__all__ = ["perturb", "inertia_is_physical", "cache_dir", "INERTIA_TOL", "MAX_SCALE", "MAX_COM_SHIFT"]

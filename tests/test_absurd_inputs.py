@@ -76,3 +76,16 @@ def test_a_300000_link_urdf_is_refused_before_pinocchio(tmp_path, capsys):
     rc, err = _cli(["check", "--urdf", str(path)], capsys)
     assert rc in (1, 2) and f"{MAX_LINKS}" in err and "Traceback" not in err, err
     assert time.monotonic() - t0 < 60
+
+
+@pytest.mark.parametrize("item, limit", [("com=1e30", "2 m"), ("payload=1e30@tool", "times the arm's mass")])
+def test_an_absurd_com_spread_or_payload_is_refused(item, limit, capsys, tmp_path):
+    """Before: a CoM spread of 1e30 m or a payload of 1e30 kg ran to the end (exit 0)."""
+    rc, err = _cli(["run", "--robot", "two_link", "--duration", "0.2", "--perturb", item, "--out", str(tmp_path)],
+                   capsys)
+    assert rc == 2 and limit in err and "\n" not in err and "Traceback" not in err, err
+
+
+def test_an_absurd_com_shift_is_refused():
+    with pytest.raises(ParameterError, match="2 m"):
+        hc.perturb(hc.presets["two_link"].nominal(), com_shift={"link1": (0.0, 0.0, 1e9)})

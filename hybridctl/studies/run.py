@@ -18,7 +18,7 @@ import numpy as np
 from .._io import check_output_folder, write_json
 from ..errors import FrameNotFoundError, ParameterError
 from ..experiment import Experiment
-from ..perturbation import MAX_SCALE
+from ..perturbation import MAX_COM_SHIFT, MAX_SCALE
 from ..plants import parse_unmodelled
 from ._settings import check_horizon, seed_value
 
@@ -45,6 +45,9 @@ def parse_perturb(spec: str) -> dict:
             if key in ("mass", "length", "inertia") and not 1 / MAX_SCALE <= out[PERTURB_KEYS[key]] <= MAX_SCALE:
                 raise ParameterError(f"--perturb {key}={val.strip()} must be in [{1 / MAX_SCALE:g}, {MAX_SCALE:g}] "
                                      "(a factor that keeps the arm physical)")
+            if key == "com" and not abs(out["com_spread"]) <= MAX_COM_SHIFT:
+                raise ParameterError(f"--perturb com={val.strip()} must be at most {MAX_COM_SHIFT:g} m (a CoM "
+                                     "inside an arm's reach)")
         else:
             raise ParameterError(f"unknown --perturb key {key!r}; valid keys: {sorted([*PERTURB_KEYS, 'payload'])}")
     return out

@@ -310,3 +310,15 @@ def test_check_run_refuses_a_certificate_sampled_along_another_motion(nominal):
     with pytest.raises(ParameterError, match="'cover.q'|'cover.v'") as info:
         check_run(other, r, actual=nominal)
     assert "\n" not in str(info.value)
+
+
+def test_a_sampled_cover_is_recomputed_too(nominal, tmp_path):
+    """cover='sampled': the plants are redrawn from the cover's seed after its states; a genuine file verifies,
+    its spread doubled does not."""
+    cert = certify(nominal, Spread(mass=0.05, com=0.002), ex.preset_reference(TWO, nominal), gains=(TWO.Kp, TWO.Kv),
+                   horizon=2.0, states=12, plants=20, try_gains=(), cover="sampled", seed=7)
+    d = json.loads(cert.save(tmp_path / "s.json").read_text())
+    assert Certificate.from_dict(d, nominal).cover.mode == "sampled"
+    _spread_times(2.0)(d)
+    with pytest.raises(ParameterError, match="'cover.b'|'cover.c'"):
+        Certificate.from_dict(d, nominal)

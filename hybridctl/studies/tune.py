@@ -53,7 +53,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .._io import atomic_write, write_json
+from .._io import atomic_write, read_bounded, write_json
 from ..errors import CampaignError, HybridCtlError, OptionalDependencyError, ParameterError
 from ..experiment import Experiment
 from . import _pool, _store
@@ -259,16 +259,12 @@ class _Pool:
             self._remote = self._ray.remote(num_cpus=1)(evaluate)
         elif workers > 1:
             import multiprocessing as mp
-            import signal
             from concurrent.futures import ProcessPoolExecutor
 
 
-            old = signal.pthread_sigmask(signal.SIG_BLOCK, {signal.SIGINT})
-            try:
+            with _pool.deferred_sigint():
                 self._pool = ProcessPoolExecutor(max_workers=workers, mp_context=mp.get_context("spawn"),
                                                  initializer=_pool.worker_init)
-            finally:
-                signal.pthread_sigmask(signal.SIG_SETMASK, old)
         else:
             self._pool = None
 
@@ -281,7 +277,10 @@ class _Pool:
         if self.backend == "ray":
             self.pending[self._remote.remote(task)] = task["key"]
         elif self._pool is not None:
-            self.pending[self._pool.submit(evaluate, task)] = task["key"]
+            # a spawn pool starts a worker at a submit: with SIGINT blocked, so that the worker starts with it
+            # blocked (until its initializer ignores it) and a Ctrl-C while it imports is the parent's alone
+            with _pool.deferred_sigint():
+                self.pending[self._pool.submit(evaluate, task)] = task["key"]
         else:
             self._queue.append(task)
             self._count += 1
@@ -398,9 +397,7 @@ def _inspect(out: Path, cfg: dict, resume: bool, force: bool) -> str:
         return "new"
     if force:
         return "force"
-    meta = None
-    with contextlib.suppress(OSError, ValueError, RecursionError):  # unreadable: not a study (named below)
-        meta = json.loads((out / "tune.json").read_text(encoding="utf-8"))
+    meta = _read_meta(out / "tune.json", resume)
     if resume:
         if not isinstance(meta, dict) or meta.get("config") != cfg:
             old = meta.get("config") if isinstance(meta, dict) else None
@@ -413,13 +410,59 @@ def _inspect(out: Path, cfg: dict, resume: bool, force: bool) -> str:
                         "to overwrite")
 
 
+MAX_META_BYTES = 16 * 2**20
+"""The largest tune.json read (a study's is a few kB)."""
+
+
+def _read_meta(path: Path, resume: bool):
+    """tune.json's content, read bounded (a FIFO, a device or a huge file is not read); None when it is not JSON.
+    With ``resume`` an unreadable one is a CampaignError naming it."""
+    try:
+        return json.loads(read_bounded(path, MAX_META_BYTES, what="a study's tune.json").decode("utf-8"))
+    except (ValueError, RecursionError):  # garbage, not UTF-8, nested too deep: not a study (said by the caller)
+        return None
+    except OSError as exc:
+        if resume or not isinstance(exc, FileNotFoundError):
+            raise CampaignError(f"{'--resume: ' if resume else ''}cannot read {str(path)!r}: "
+                                f"{exc.strerror or exc}") from None
+        return None
+
+
 def _load(path: Path, log) -> dict:
     """The records of evaluations.jsonl by key (the first of repeats); a cut last line is dropped (rewritten)."""
     return _store.repair(path, _evaluation_key, log)
 
 
+_STAGES = ("default", "trial", "tuned")
+
+
+def _number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
 def _evaluation_key(rec: dict):
-    return rec["key"] if isinstance(rec.get("key"), str) else None
+    """A record's key, or None for a line that is not a well-formed record of a study (dropped, its run done
+    again): every field the study reads typed, and the key the record's own stage, controller, seed, trial, split
+    and plant (an edited folder is untrusted)."""
+    key = rec.get("key")
+    if not isinstance(key, str) or key.count("|") != 5:
+        return None
+    ok = (rec.get("stage") in _STAGES and isinstance(rec.get("controller"), str) and rec.get("split") in
+          ("train", "test") and isinstance(rec.get("plant"), int) and not isinstance(rec.get("plant"), bool)
+          and isinstance(rec.get("point"), dict) and rec.get("status") in ("ok", "diverged", "error")
+          and isinstance(rec.get("diverged"), bool) and isinstance(rec.get("design", {}), dict)
+          and all(_number(v) for v in rec.get("design", {}).values()))
+    if ok and rec["status"] != "error":
+        ok = (_number(rec.get("L2w")) and _number(rec.get("chattering")) and isinstance(rec.get("L2"), list)
+              and all(_number(v) for v in rec["L2"]))
+    if not ok:
+        return None
+    try:
+        same = key == _key(rec["stage"], rec["controller"], rec.get("sampler_seed"), rec.get("trial"), rec["split"],
+                           rec["plant"])
+    except (TypeError, ValueError):
+        return None
+    return key if same else None
 
 
 def resume_command(cfg: dict, out) -> str:
@@ -629,20 +672,23 @@ def _execute(out, cfg, scen, preset, studies, records, backend, workers, address
     write_json(out / "tune.json", {"config": cfg, "status": "incomplete", "pid": os.getpid()}, what="the study status")
     t0 = time.perf_counter()
     writer = _store.Records(out / "evaluations.jsonl")
-    pool = _Pool(backend, workers, address)
-    run = _Run(cfg, scen, preset, records, writer, pool, log)
+    pool = run = None
     finished = False
     try:
+        pool = _Pool(backend, workers, address)  # a Ctrl-C while the pool starts is an interrupted study too
+        run = _Run(cfg, scen, preset, records, writer, pool, log)
         run.drive(studies)
         finished = True
     except KeyboardInterrupt:
         with contextlib.suppress(HybridCtlError):
             write_json(out / "tune.json", {"config": cfg, "status": "incomplete", "stopped": "interrupted"},
                        what="the study status")
-        raise KeyboardInterrupt(f"{len(run.records)} runs are recorded in {out / 'evaluations.jsonl'}; continue "
+        held = len(run.records) if run is not None else len(records)
+        raise KeyboardInterrupt(f"{held} runs are recorded in {out / 'evaluations.jsonl'}; continue "
                                 f"with: {resume_command(cfg, out)}") from None
     finally:
-        pool.close(finished)
+        if pool is not None:
+            pool.close(finished)
         writer.close()
     wall = time.perf_counter() - t0
     results = summarize(run, studies)

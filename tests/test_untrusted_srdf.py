@@ -107,18 +107,30 @@ def _hang(*_):
     raise TimeoutError("the SRDF reader hung")
 
 
+_PEAK = {}
+
+
+def _peak_rise(name: str) -> int:
+    """How far this test has raised the process's peak RSS [kB] since its first example began (the peak is the
+    whole pytest process's: an absolute bound would judge the tests that ran before this one)."""
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak - _PEAK.setdefault(name, peak)
+
+
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(text=_srdfs())
 def test_property_mutated_srdfs_load_or_raise_one_line_errors(tmp_path, capfd, text):
     """Through the command line's path (``--urdf`` with ``--srdf``: the preset's posture choice, its gripper groups,
     the model's home posture): only one-line library errors, no hang (an alarm), bounded memory (the peak RSS)."""
     import hashlib
-    import resource
     import signal
 
     path = tmp_path / f"{hashlib.sha256(text.encode('utf-8', 'surrogatepass')).hexdigest()[:12]}.srdf"
     path.write_bytes(text.encode("utf-8", "surrogatepass"))
     capfd.readouterr()
+    _peak_rise("srdf")
     old = signal.signal(signal.SIGALRM, _hang)
     signal.alarm(60)
     try:
@@ -133,7 +145,7 @@ def test_property_mutated_srdfs_load_or_raise_one_line_errors(tmp_path, capfd, t
         signal.alarm(0)
         signal.signal(signal.SIGALRM, old)
     assert "Could not read" not in capfd.readouterr().err  # Pinocchio never misreads what it is given
-    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss < 3 * 2**20  # kB: under 3 GiB
+    assert _peak_rise("srdf") < 2**20  # kB: no example raises the peak by a GiB
 
 
 def test_an_srdf_with_a_nul_character_is_one_line(tmp_path):

@@ -127,16 +127,28 @@ def _folders(draw, good, text):
     return recs, meta
 
 
+_PEAK = {}
+
+
+def _peak_rise(name: str) -> int:
+    """How far this test has raised the process's peak RSS [kB] since its first example began (the peak is the
+    whole pytest process's: an absolute bound would judge the tests that ran before this one)."""
+    import resource
+
+    peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    return peak - _PEAK.setdefault(name, peak)
+
+
 @settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
                                                                    HealthCheck.too_slow, HealthCheck.data_too_large])
 @given(data=st.data())
 def test_property_mutated_tune_folders_resume_or_refuse_in_one_line(study, tmp_path, capsys, data):
-    import resource
     import signal
 
     recs, meta = data.draw(_folders(study[1], study[2]))
     folder = _copy(study, tmp_path, recs, meta)
     capsys.readouterr()
+    _peak_rise("tune")
 
     def hang(*_):
         raise TimeoutError("tune --resume hung on a mutated folder")
@@ -148,7 +160,7 @@ def test_property_mutated_tune_folders_resume_or_refuse_in_one_line(study, tmp_p
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, old)
-    assert resource.getrusage(resource.RUSAGE_SELF).ru_maxrss < 3 * 2**20  # kB: the peak stays under 3 GiB
+    assert _peak_rise("tune") < 2**20  # kB: no example raises the peak by a GiB
     assert "Traceback" not in err, err
     if rc == 0:
         results = json.loads((folder / "results.json").read_text())

@@ -116,7 +116,9 @@ def _add_plant_arguments(p, *, unmodelled: bool) -> None:
     if unmodelled:
         p.add_argument("--unmodelled", default=None, metavar="SPEC",
                        help="joint dynamics only the plant has: damping=N·m·s/rad,armature=kg·m²,friction=N·m, "
-                            "a scalar or one value per joint separated by ':' (default: none)")
+                            "a scalar or one value per joint separated by ':'; 'urdf' takes the URDF's own "
+                            "<dynamics damping friction>, under any value given ('urdf,armature=0.01') "
+                            "(default: none)")
         p.add_argument("--substeps", type=int, default=None, help="plant integration steps per control period "
                        "(default: 1 for pinocchio, 10 for mujoco)")
 

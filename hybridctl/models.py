@@ -150,6 +150,15 @@ class RobotModel:
         lim = np.array(self.model.velocityLimit, dtype=float)
         return np.where(lim > 0, lim, np.inf)
 
+    @property
+    def joint_dynamics(self) -> dict:
+        """The URDF's own joint dynamics, ``{"damping": (nv,) [N·m·s/rad], "friction": (nv,) [N·m]}``: its
+        ``<dynamics damping friction>`` per velocity coordinate (zeros where absent), as Pinocchio's parser reads
+        them into ``model.damping`` / ``model.friction``. The rigid-body model of Eq. (5) leaves them out; a plant
+        simulates them with ``unmodelled="urdf"`` (:mod:`hybridctl.plants.unmodelled`)."""
+        return {"damping": np.array(self.model.damping, dtype=float),
+                "friction": np.array(self.model.friction, dtype=float)}
+
     def create_data(self) -> pin.Data:
         """A fresh ``pin.Data`` for this model (one per thread / per user of the model)."""
         return self.model.createData()
@@ -839,6 +848,31 @@ def _unlimit(model: pin.Model, joints: Sequence[str], where: str, warn: bool) ->
         )
 
 
+def _names(names: list[str], at_most: int = 6) -> str:
+    """``names`` for a one-line message: all of them, or the first few and how many more."""
+    if len(names) <= at_most:
+        return str(names)
+    return f"{names[:at_most - 2]} and {len(names) - at_most + 2} more"
+
+
+def _note_joint_dynamics(model: pin.Model, where: str) -> None:
+    """One ModelWarning when the file gives its (unlocked) joints damping or friction the nominal model ignores."""
+    dofs = {}
+    for jid in range(1, model.njoints):
+        j = model.joints[jid]
+        dofs.update({i: model.names[jid] for i in range(j.idx_v, j.idx_v + j.nv)})
+    parts = []
+    for key, what, unit in (("damping", "viscous damping", "N·m·s/rad"), ("friction", "Coulomb friction", "N·m")):
+        arr = np.asarray(getattr(model, key), dtype=float)
+        on = [dofs[i] for i in np.flatnonzero(arr)]
+        if on:
+            parts.append(f"{what} on {_names(list(dict.fromkeys(on)))} (up to {np.nanmax(np.abs(arr)):.3g} {unit})")
+    if parts:
+        way = in_callers_terms("unmodelled='urdf' on the plant", "--unmodelled urdf")
+        warnings.warn(f"{where} gives joint dynamics the nominal model leaves out: {'; '.join(parts)}; the actual "
+                      f"arm simulates them with {way}", ModelWarning, stacklevel=4)
+
+
 def _refuse_mimic_terms() -> str:
     return in_callers_terms("mimic='error'", "--mimic error")
 
@@ -932,6 +966,8 @@ def build_from_urdf(
     else:
         model, q_lock, home = full, None, home_full
     _unlimit(model, zero_range, where, warn)
+    if warn:
+        _note_joint_dynamics(model, where)
     g = _gravity_vector(gravity)
     if g is not None:
         model.gravity.linear = g

@@ -134,7 +134,7 @@ def test_spec_scalars_and_per_joint():
 def test_spec_errors():
     with pytest.raises(hc.ParameterError, match=r"'friction' must be finite and >= 0.*-1.0 for joint 'j2'"):
         unmodelled_spec({"friction": [1.0, -1.0, 0.0]}, NAMES)
-    with pytest.raises(hc.UnknownKeywordError, match=r"\['stiction'\].*\['armature', 'damping', 'friction'\]"):
+    with pytest.raises(hc.UnknownKeywordError, match=r"\['stiction'\].*\['armature', 'damping', 'friction', 'urdf'\]"):
         unmodelled_spec({"stiction": 1.0}, NAMES)
     with pytest.raises(hc.ShapeError, match=r"'damping' has shape \(2,\), expected a scalar or \(3,\)"):
         unmodelled_spec({"damping": [1.0, 2.0]}, NAMES)

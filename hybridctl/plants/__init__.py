@@ -7,7 +7,8 @@
 =============  ================================================================================
 
 Both take ``unmodelled={"damping": ..., "armature": ..., "friction": ...}``: joint dynamics of the
-actual arm that the nominal model never sees (:mod:`hybridctl.plants.unmodelled`).
+actual arm that the nominal model never sees (:mod:`hybridctl.plants.unmodelled`); ``unmodelled="urdf"``
+takes the URDF's own ``<dynamics damping friction>``.
 
 Every plant implements :class:`hybridctl.protocol.Plant` (``reset``, ``limit``, ``step``,
 ``diverged``, ``divergence``, ``saturation``, ``describe``); :func:`~hybridctl.simulate` takes any

@@ -264,7 +264,7 @@ class MujocoPlant(PlantBase):
         self._setup(actual, substeps=substeps, torque_limits=torque_limits, max_velocity=max_velocity)
         self.boundinertia = positive(boundinertia, "boundinertia", allow_zero=True)
         self.boundmass = positive(boundmass, "boundmass", allow_zero=True)
-        self.unmodelled = unmodelled_spec(unmodelled, self.robot.dof_names)
+        self.unmodelled = unmodelled_spec(unmodelled, self.robot.dof_names, self.robot.joint_dynamics)
         self.mjmodel = build_mujoco_model(self.robot, boundinertia=self.boundinertia,
                                           boundmass=self.boundmass, unmodelled=self.unmodelled)
         self.mjdata = self._mj.MjData(self.mjmodel)

@@ -64,7 +64,7 @@ class PinocchioPlant(PlantBase):
                  unmodelled=None, friction_velocity: float = FRICTION_VELOCITY, lean: bool = True):
         self._setup(actual, substeps=substeps, torque_limits=torque_limits, max_velocity=max_velocity)
         self.model = self.robot.model
-        self.unmodelled = unmodelled_spec(unmodelled, self.robot.dof_names)
+        self.unmodelled = unmodelled_spec(unmodelled, self.robot.dof_names, self.robot.joint_dynamics)
         self.friction_velocity = positive(friction_velocity, "friction_velocity")
         self._passive = None
         if self.unmodelled is not None:

@@ -7,9 +7,16 @@ rigid-body dynamics of Eq. (5)
     (M(q) + diag(J_a)) q̈ + C(q, q̇) q̇ + G(q) = τ + τ_d(t) − b ⊙ q̇ − F_c ⊙ sgn(q̇),
 
 with J_a the armature (rotor inertia reflected through the gear, kg·m²), b the viscous damping
-(N·m·s/rad) and F_c the Coulomb friction (N·m), all per joint and none in a URDF. Only the actual plant
+(N·m·s/rad) and F_c the Coulomb friction (N·m), all per joint. Only the actual plant
 sees them (``unmodelled=`` of :class:`~hybridctl.plants.PinocchioPlant` and
 :class:`~hybridctl.plants.MujocoPlant`); the nominal model, and so every controller, never does.
+
+A URDF may carry b and F_c itself: ``<dynamics damping="b" friction="F_c"/>`` on a joint (no armature:
+URDF has none). Pinocchio's parser reads them into ``model.damping`` and ``model.friction``, per
+velocity coordinate of the joints the model keeps (a locked joint's are gone with it); the rigid-body
+model ignores them, as does every controller. ``unmodelled="urdf"`` (CLI ``--unmodelled urdf``) gives the
+plant the file's values, and explicit ones win over them (``"urdf,armature=0.01"``,
+``{"urdf": True, "damping": 0.5}``); :func:`hybridctl.load_model` says in one line when a file has them.
 
 Damping and armature are exact on both plants (Pinocchio's ``aba`` and ``crba`` add ``model.armature``
 to the joint-space inertia's diagonal; MuJoCo has ``dof_damping`` and ``dof_armature``), and the two
@@ -40,6 +47,9 @@ from ..errors import ParameterError, ShapeError
 
 #: Keys of an unmodelled-dynamics spec, with their SI units.
 UNMODELLED_KEYS = {"damping": "N·m·s/rad", "armature": "kg·m²", "friction": "N·m"}
+
+#: The spec key (and CLI word) that takes the URDF's own ``<dynamics damping friction>`` of each joint.
+URDF_KEY = "urdf"
 
 #: Default regularisation velocity v_s [rad/s] of the Pinocchio plant's smooth Coulomb friction.
 FRICTION_VELOCITY = 0.01
@@ -83,7 +93,27 @@ def _coefficient(value, key: str, dof_names) -> np.ndarray:
     return arr
 
 
-def unmodelled_spec(spec, dof_names) -> Unmodelled | None:
+def _file_values(joint_dynamics, dof_names) -> dict:
+    """The URDF's damping and friction per velocity coordinate, checked (finite, >= 0)."""
+    if joint_dynamics is None:
+        raise ParameterError(f"unmodelled {URDF_KEY!r} takes the joint dynamics of the model's URDF, and this "
+                             "plant was given none (a model built in code?); give the values instead")
+    out = {}
+    for key in ("damping", "friction"):
+        arr = np.asarray(joint_dynamics[key], dtype=float).reshape(-1)
+        bad = ~(np.isfinite(arr) & (arr >= 0)) if arr.shape == (len(dof_names),) else None
+        if bad is None:
+            raise ShapeError(f"the URDF's joint {key} has {arr.size} values, the arm {len(dof_names)} joints")
+        if bad.any():
+            j = int(np.argmax(bad))
+            raise ParameterError(f"the URDF's <dynamics {key}> of joint {dof_names[j]!r} is {float(arr[j])!r}; "
+                                 f"unmodelled {URDF_KEY!r} needs finite values >= 0 [{UNMODELLED_KEYS[key]}]: "
+                                 "give the values instead")
+        out[key] = arr.copy()
+    return out
+
+
+def unmodelled_spec(spec, dof_names, joint_dynamics=None) -> Unmodelled | None:
     """Validate ``spec`` for an arm with joints ``dof_names``: None, a dict or an :class:`Unmodelled`.
 
     Parameters
@@ -92,8 +122,12 @@ def unmodelled_spec(spec, dof_names) -> Unmodelled | None:
         None (no unmodelled dynamics), a mapping with keys among ``damping`` [N·m·s/rad], ``armature``
         [kg·m²] and ``friction`` [N·m], each a scalar (every joint) or one value per joint, or the
         CLI text form ``"damping=0.5,armature=0.01,friction=1.0"`` (see :func:`parse_unmodelled`).
+        The key ``"urdf"`` (true), or the text ``"urdf"``, starts from the URDF's own damping and friction
+        (``joint_dynamics``); the other keys given win over them.
     dof_names:
         One name per velocity coordinate (``RobotModel.dof_names``), for sizes and messages.
+    joint_dynamics:
+        The URDF's ``{"damping": (nv,), "friction": (nv,)}`` (``RobotModel.joint_dynamics``), for ``"urdf"``.
 
     Returns
     -------
@@ -116,11 +150,17 @@ def unmodelled_spec(spec, dof_names) -> Unmodelled | None:
     if not hasattr(spec, "keys"):
         raise ParameterError(f"unmodelled must be a dict with keys {sorted(UNMODELLED_KEYS)}, or None; "
                              f"got {type(spec).__name__} {spec!r}")
-    reject_unknown("unmodelled", set(spec) - set(UNMODELLED_KEYS), UNMODELLED_KEYS)
-    if not spec:
-        return None
+    reject_unknown("unmodelled", set(spec) - set(UNMODELLED_KEYS) - {URDF_KEY}, [*UNMODELLED_KEYS, URDF_KEY])
     dof_names = list(dof_names)
-    vals = {k: _coefficient(spec.get(k, 0.0), k, dof_names) for k in UNMODELLED_KEYS}
+    base = {k: 0.0 for k in UNMODELLED_KEYS}
+    from_file = spec.get(URDF_KEY, False)
+    if from_file not in (True, False):
+        raise ParameterError(f"unmodelled {URDF_KEY!r} must be True or False, got {from_file!r}")
+    if from_file:
+        base.update(_file_values(joint_dynamics, dof_names))
+    elif not set(spec) - {URDF_KEY}:
+        return None
+    vals = {k: _coefficient(spec.get(k, base[k]), k, dof_names) for k in UNMODELLED_KEYS}
     return Unmodelled(**vals)
 
 
@@ -128,8 +168,9 @@ def parse_unmodelled(text: str) -> dict:
     """Parse the CLI form ``damping=0.5,armature=0.01,friction=1.0`` into a spec dict.
 
     A value is one number (every joint) or per-joint numbers separated by ``:``
-    (``friction=0.27:0.44:0.32``). Keys are checked by :func:`unmodelled_spec` (an unknown key is an
-    error there, with the valid keys listed); an empty string gives ``{}``.
+    (``friction=0.27:0.44:0.32``). The word ``urdf`` (``"urdf,armature=0.01"``) gives ``{"urdf": True}``:
+    the URDF's own damping and friction, under the values given. Keys are checked by :func:`unmodelled_spec`
+    (an unknown key is an error there, with the valid keys listed); an empty string gives ``{}``.
 
     Raises
     ------
@@ -142,6 +183,11 @@ def parse_unmodelled(text: str) -> dict:
             continue
         key, eq, value = item.partition("=")
         key = key.strip()
+        if key == URDF_KEY and not eq:
+            if key in out:
+                raise ParameterError(f"unmodelled: {URDF_KEY!r} given twice in {text!r}")
+            out[key] = True
+            continue
         if not eq or not key:
             raise ParameterError(f"unmodelled: {item!r} is not KEY=VALUE (e.g. 'damping=0.5,friction=1.0'; "
                                  f"keys {sorted(UNMODELLED_KEYS)})")
@@ -153,7 +199,7 @@ def parse_unmodelled(text: str) -> dict:
             raise ParameterError(f"unmodelled: {key}={value!r} is not a number (or numbers separated by ':')") \
                 from None
         out[key] = nums[0] if len(nums) == 1 else nums
-    reject_unknown("unmodelled", set(out) - set(UNMODELLED_KEYS), UNMODELLED_KEYS)
+    reject_unknown("unmodelled", set(out) - set(UNMODELLED_KEYS) - {URDF_KEY}, [*UNMODELLED_KEYS, URDF_KEY])
     return out
 
 
@@ -162,5 +208,5 @@ def smooth_friction(v: np.ndarray, friction: np.ndarray, velocity: float) -> np.
     return -friction * np.tanh(v / velocity)
 
 
-__all__ = ["UNMODELLED_KEYS", "FRICTION_VELOCITY", "Unmodelled", "unmodelled_spec", "parse_unmodelled",
+__all__ = ["UNMODELLED_KEYS", "URDF_KEY", "FRICTION_VELOCITY", "Unmodelled", "unmodelled_spec", "parse_unmodelled",
            "smooth_friction"]

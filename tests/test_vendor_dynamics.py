@@ -1,0 +1,144 @@
+"""A vendor's URDF on the first try (issue 23), continued: the file's own joint dynamics (defect 7), converged
+Coulomb friction (defect 8), weak joints (defect 9), a campaign of a URDF rerun, and the cross-check's tolerance.
+
+Each test names the defect of issue 23 it covers.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+import hybridctl as hc
+from hybridctl.errors import ModelWarning
+
+_LIMIT = '<limit lower="-3" upper="3" effort="50" velocity="3"/>'
+
+
+def _inertial(mass, i, xyz="0.1 0 0"):
+    return (f'<inertial><origin xyz="{xyz}"/><mass value="{mass}"/>'
+            f'<inertia ixx="{i}" ixy="0" ixz="0" iyy="{i}" iyz="0" izz="{i}"/></inertial>')
+
+
+def _arm(d1: str = '<dynamics damping="0.4" friction="0.3"/>', d2: str = '<dynamics damping="0.2"/>') -> str:
+    """A two-joint arm whose joints carry the ``<dynamics>`` elements ``d1`` and ``d2``."""
+    return f"""<?xml version="1.0"?>
+<robot name="vendor">
+  <link name="base"/>
+  <joint name="j1" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1"/>
+    <axis xyz="0 0 1"/>{_LIMIT}{d1}</joint>
+  <link name="l1">{_inertial("1.0", "0.01")}</link>
+  <joint name="j2" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0"/>
+    <axis xyz="0 1 0"/>{_LIMIT}{d2}</joint>
+  <link name="l2">{_inertial("0.5", "0.005")}</link>
+</robot>
+"""
+
+
+@pytest.fixture
+def write(tmp_path):
+    def _write(text, name="vendor.urdf"):
+        p = tmp_path / name
+        p.write_text(text)
+        return str(p)
+
+    return _write
+
+
+def _cli(argv, capsys):
+    from hybridctl.cli import main
+
+    try:
+        code = main(argv)
+    except SystemExit as exc:
+        code = exc.code
+    return code, *capsys.readouterr()
+
+
+def _load(path, **kw):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelWarning)
+        return hc.load_model(path, load_geometry=False, **kw)
+
+
+# -- defect 7: the URDF's own joint dynamics ----------------------------------------------------------------
+def test_urdf_joint_dynamics_are_said_at_load_in_one_line(write):
+    """Defect 7: a file's <dynamics damping friction> were dropped without a word."""
+    path = write(_arm())
+    with pytest.warns(ModelWarning) as caught:
+        hc.load_model(path, load_geometry=False)
+    notes = [str(w.message) for w in caught if "joint dynamics" in str(w.message)]
+    assert len(notes) == 1, [str(w.message) for w in caught]
+    assert "\n" not in notes[0] and "unmodelled='urdf'" in notes[0] and "'j1'" in notes[0], notes[0]
+
+
+def test_a_file_without_joint_dynamics_says_nothing_of_them(write):
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        hc.load_model(write(_arm(d1='<dynamics damping="0" friction="0"/>', d2="")), load_geometry=False)
+
+
+def test_unmodelled_urdf_takes_the_files_values_per_joint_and_explicit_values_win(write):
+    """Defect 7: ``unmodelled="urdf"`` gives the plant the file's damping (viscous) and friction (Coulomb) by joint
+    name; explicit values win over the file's; a locked joint's are not the arm's."""
+    robot = _load(write(_arm()))
+    um = hc.PinocchioPlant(robot, unmodelled="urdf").unmodelled
+    np.testing.assert_array_equal(um.damping, [0.4, 0.2])
+    np.testing.assert_array_equal(um.friction, [0.3, 0.0])
+    np.testing.assert_array_equal(um.armature, [0.0, 0.0])
+    um = hc.PinocchioPlant(robot, unmodelled={"urdf": True, "damping": 1.0, "armature": 0.01}).unmodelled
+    np.testing.assert_array_equal(um.damping, [1.0, 1.0])
+    np.testing.assert_array_equal(um.friction, [0.3, 0.0])
+    np.testing.assert_array_equal(um.armature, [0.01, 0.01])
+    um = hc.PinocchioPlant(robot, unmodelled="urdf,friction=0.1:0.2").unmodelled
+    np.testing.assert_array_equal(um.damping, [0.4, 0.2])
+    np.testing.assert_array_equal(um.friction, [0.1, 0.2])
+    locked = _load(write(_arm(), "locked.urdf"), lock_joints=["j1"])
+    um = hc.PinocchioPlant(locked, unmodelled="urdf").unmodelled
+    np.testing.assert_array_equal(um.damping, [0.2])
+    np.testing.assert_array_equal(um.friction, [0.0])
+
+
+def test_unmodelled_urdf_of_a_vendor_arm_matches_its_file_by_joint_name():
+    """Defect 7 on a real file (z1: damping and friction on every joint), read independently of Pinocchio."""
+    from lxml import etree
+
+    robot = _load("z1")
+    root = etree.parse(str(robot.urdf_path)).getroot()
+    file = {j.get("name"): j.find("dynamics") for j in root.iterfind("joint")}
+    um = hc.PinocchioPlant(robot, unmodelled="urdf").unmodelled
+    for i, name in enumerate(robot.dof_names):
+        assert um.damping[i] == float(file[name].get("damping")), name
+        assert um.friction[i] == float(file[name].get("friction")), name
+    assert um.friction.any()
+
+
+def test_both_plants_simulate_the_files_joint_dynamics_the_same_way(write):
+    """Defect 7: the MuJoCo plant takes the file's values as it takes explicit ones (damping, frictionloss)."""
+    pytest.importorskip("mujoco")
+    robot = _load(write(_arm()))
+    plant = hc.MujocoPlant(robot, unmodelled="urdf")
+    explicit = hc.MujocoPlant(robot, unmodelled={"damping": [0.4, 0.2], "friction": [0.3, 0.0]})
+    np.testing.assert_array_equal(plant.mjmodel.dof_frictionloss, explicit.mjmodel.dof_frictionloss)
+    np.testing.assert_array_equal(plant.mjmodel.dof_damping, explicit.mjmodel.dof_damping)
+    np.testing.assert_array_equal(plant.mjmodel.dof_frictionloss, [0.3, 0.0])
+    assert plant.describe()["unmodelled"] == hc.PinocchioPlant(robot, unmodelled="urdf").describe()["unmodelled"]
+
+
+def test_cli_runs_the_files_joint_dynamics(write, tmp_path, capsys):
+    """Defect 7 from the command line: --unmodelled urdf (with an explicit armature) reaches the plant, recorded."""
+    path = write(_arm())
+    out = tmp_path / "run"
+    code, _, err = _cli(["run", "--urdf", path, "--controller", "ctc", "--duration", "0.05",
+                         "--unmodelled", "urdf,armature=0.01", "--out", str(out)], capsys)
+    assert code == 0, err
+    assert err.count("joint dynamics") == 1 and "--unmodelled urdf" in err, err
+    meta = hc.SimResult.load(out / "run.npz").meta
+    assert meta["plant"]["unmodelled"] == {"damping": [0.4, 0.2], "armature": [0.01, 0.01], "friction": [0.3, 0.0]}
+
+
+def test_cli_refuses_urdf_dynamics_twice(write, capsys):
+    code, _, err = _cli(["run", "--urdf", write(_arm()), "--duration", "0.05", "--unmodelled", "urdf,urdf"], capsys)
+    assert code == 2 and "urdf" in err and "Traceback" not in err, err

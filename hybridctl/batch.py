@@ -159,6 +159,8 @@ def simulate_batch(plants, controller_factory, reference, T: float, *, q0=None, 
     lanes = []
     for p, c, d, m, (q, v) in zip(plants, controllers, dists, measures, _initial_states(q0, v0, n, nq, nv, ref0[0])):
         p.reset(q, v)
+        if callable(getattr(p, "prepare", None)):  # e.g. PinocchioPlant fits its substeps to dt
+            p.prepare(dt)
         c.reset()
         lanes.append(_loop.Lane(p, c, reference, m, d, _loop.Log(N, nq, nv, dt)))
     lockstep = _Lockstep.of(lanes)

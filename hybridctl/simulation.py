@@ -117,6 +117,8 @@ def simulate(
     q_d0, v_d0, a_d0 = evaluate(reference, 0.0, nq, nv)
     q, v = state_shapes(q_d0 if q0 is None else q0, np.zeros(nv) if v0 is None else v0, nq, nv)
     plant.reset(q, v)
+    if callable(getattr(plant, "prepare", None)):  # e.g. PinocchioPlant fits its substeps to dt
+        plant.prepare(dt)
     dist = _dist.check(disturbance, nv)
     log = _loop.Log(N, nq, nv, dt)
     if type(plant) is PinocchioPlant:  # its stage times are known: a vectorised disturbance is tabulated

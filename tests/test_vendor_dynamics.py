@@ -142,3 +142,52 @@ def test_cli_runs_the_files_joint_dynamics(write, tmp_path, capsys):
 def test_cli_refuses_urdf_dynamics_twice(write, capsys):
     code, _, err = _cli(["run", "--urdf", write(_arm()), "--duration", "0.05", "--unmodelled", "urdf,urdf"], capsys)
     assert code == 2 and "urdf" in err and "Traceback" not in err, err
+
+
+# -- defect 8: Coulomb friction converged at the default substeps --------------------------------------------
+_FRICTION = "damping=0.5,friction=1.0"  # README's example: no armature, so the Panda's wrist (~7e-3 kg·m²) is stiff
+
+
+def _panda_runs(plant_options, T=1.0):
+    p = hc.presets["panda"]
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ModelWarning)
+        exp = hc.Experiment.from_preset(p, 0, unmodelled=_FRICTION, T=T)
+    out = []
+    for opts in plant_options:
+        r = exp.run(exp.controller("ctc"), plant=exp.make_plant(**opts), progress=False)
+        out.append(r)
+    return out
+
+
+def test_coulomb_friction_is_converged_at_the_default_substeps():
+    """Defect 8: one RK4 step per period on the smooth friction of a light wrist chattered (h F / (v_s J) ~ 15, past
+    RK4's stability bound); the plant now picks the substeps from that criterion and records them."""
+    default, fine = _panda_runs([{}, {"substeps": 40}])
+    c0, c1 = hc.metrics.chattering(default.tau, 1e-3), hc.metrics.chattering(fine.tau, 1e-3)
+    np.testing.assert_allclose(c0, c1, rtol=0.03)
+    np.testing.assert_allclose(default.summary()["L2"], fine.summary()["L2"], rtol=0.01)
+    assert default.meta["substeps"] > 1 and default.meta["plant"]["substeps"] == default.meta["substeps"]
+    assert "chosen" in default.meta["plant"]["substeps_rule"], default.meta["plant"]
+
+
+def test_too_few_substeps_for_the_friction_are_refused_naming_the_number_needed():
+    """Defect 8: substeps fixed by the user that leave the friction unconverged are refused, never run silently."""
+    with pytest.raises(hc.ParameterError, match=r"substeps=1 .*substeps=\d+"):
+        _panda_runs([{"substeps": 1}], T=0.01)
+
+
+def test_cli_refuses_too_few_substeps_in_its_own_terms(capsys):
+    code, _, err = _cli(["run", "--robot", "panda", "--controller", "ctc", "--duration", "0.01",
+                         "--unmodelled", _FRICTION, "--substeps", "1"], capsys)
+    assert code == 2 and "--substeps" in err and "substeps=" not in err, err
+    assert len(err.strip().splitlines()[-1]) > 0 and "Traceback" not in err
+
+
+def test_without_unmodelled_dynamics_the_default_is_one_substep():
+    from hybridctl.experiment import preset_reference
+
+    robot = hc.presets["two_link"].nominal()
+    r = hc.simulate(robot, hc.ComputedTorque(robot), preset_reference(hc.presets["two_link"], robot), 0.01,
+                    progress=False)
+    assert r.meta["substeps"] == 1

@@ -81,6 +81,10 @@ class PlantBase:
         """Put the plant at (q0, v0), shapes (nq,), (nv,), and clear the saturation counts."""
         self._start(q0, v0)
 
+    def prepare(self, dt: float) -> None:
+        """Called by ``simulate`` after :meth:`reset`, with the control period ``dt`` [s], before the first step
+        (a plant that fits its integration to ``dt`` does it here); nothing by default."""
+
     def limit(self, tau_cmd: np.ndarray) -> np.ndarray:
         """The torque that reaches the arm: ``tau_cmd`` clamped to the limits, counted per joint."""
         if not self._clamp:

@@ -18,18 +18,38 @@ Unmodelled joint dynamics (:mod:`hybridctl.plants.unmodelled`, ``unmodelled=``) 
 only: the armature is added to a private copy of the model's ``armature`` (which ``aba`` adds to the
 diagonal of M(q)), viscous damping −b q̇ and the smooth Coulomb friction −F_c tanh(q̇ / v_s) are
 added to τ + τ_d at every RK4 stage, with the stage's velocity.
+
+That torque is stiff: its slope is K = diag(F_c / v_s + b) at rest, and v̇ = M(q)⁻¹(… − K v) decays at the
+rates λ of M(q)⁻¹ K, up to λ_max (the largest eigenvalue of K^½ M(q)⁻¹ K^½; a light wrist's (F_c / v_s) / J
+can be 10⁴ /s). RK4 is stable on v̇ = −λ v only for h λ ≤ 2.785; past it the wrist's velocity rings
+and the run is not converged (the torque chatters). So the substeps are the fewest with
+h λ_max ≤ :data:`STIFFNESS_LIMIT` (h = dt / substeps; λ_max the larger at the initial state and the home
+posture, the limit below 2.785 for M(q) along the motion), chosen by :meth:`PinocchioPlant.prepare` when
+a run starts and the control period is known (``simulate`` calls it), and recorded in ``describe()``.
+Substeps given by the user that break the criterion are refused with the number needed: a plant never
+runs unconverged silently. Without unmodelled damping or friction it is one substep.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pinocchio as pin
 
 from .. import _kernels
-from .._validate import positive
+from .._validate import count, positive
+from ..errors import ParameterError, in_callers_terms
 from ..models import is_vector_space
 from ._base import PlantBase
 from .unmodelled import FRICTION_VELOCITY, smooth_friction, unmodelled_spec
+
+#: The largest h λ_max the plant integrates (RK4's real-axis stability bound is 2.785; the margin is for M(q)
+#: changing along the motion): see the module docstring.
+STIFFNESS_LIMIT = 2.5
+
+#: The most substeps the plant chooses by itself; a stiffer arm is refused (a larger ``friction_velocity`` helps).
+MAX_SUBSTEPS = 1000
 
 
 class PinocchioPlant(PlantBase):
@@ -41,7 +61,9 @@ class PinocchioPlant(PlantBase):
         A :class:`~hybridctl.models.RobotModel` (e.g. from :func:`~hybridctl.perturb`) or a
         ``pinocchio.Model``.
     substeps:
-        RK4 steps per control period (default 1; the held torque is constant over each).
+        RK4 steps per control period (the held torque is constant over each). Default: the fewest that integrate
+        the unmodelled damping and friction stably (h λ_max ≤ :data:`STIFFNESS_LIMIT`, see the module docstring),
+        1 without them; a number given that is too few for them is refused when a run starts.
     torque_limits:
         See :func:`~hybridctl.plants.torque_limits_of` (default: the URDF effort limits, if any).
     max_velocity:
@@ -60,9 +82,12 @@ class PinocchioPlant(PlantBase):
     name = "pinocchio"
     integrator = "RK4 (pinocchio.aba, pinocchio.integrate), zero-order hold"
 
-    def __init__(self, actual, *, substeps: int = 1, torque_limits=None, max_velocity: float = 1e4,
+    def __init__(self, actual, *, substeps: int | None = None, torque_limits=None, max_velocity: float = 1e4,
                  unmodelled=None, friction_velocity: float = FRICTION_VELOCITY, lean: bool = True):
-        self._setup(actual, substeps=substeps, torque_limits=torque_limits, max_velocity=max_velocity)
+        self._substeps_given = substeps is not None
+        self._setup(actual, substeps=1 if substeps is None else substeps, torque_limits=torque_limits,
+                    max_velocity=max_velocity)
+        self._dt, self._stiffness = None, None
         self.model = self.robot.model
         self.unmodelled = unmodelled_spec(unmodelled, self.robot.dof_names, self.robot.joint_dynamics)
         self.friction_velocity = positive(friction_velocity, "friction_velocity")
@@ -98,6 +123,46 @@ class PinocchioPlant(PlantBase):
         elif np.any(b):
             self._passive = lambda v: -b * v
 
+    def passive_stiffness(self, q) -> float:
+        """λ_max [1/s] of the unmodelled torque at configuration ``q``: the largest eigenvalue of M(q)⁻¹ K,
+        K = diag(F_c / v_s + b) its slope at rest, M with the armature (0 without damping or friction)."""
+        um = self.unmodelled
+        if um is None or not (np.any(um.friction) or np.any(um.damping)):
+            return 0.0
+        k = np.sqrt(um.friction / self.friction_velocity + um.damping)
+        M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
+        M = np.triu(M) + np.triu(M, 1).T
+        return float(np.linalg.eigvalsh(k[:, None] * np.linalg.inv(M) * k[None, :]).max())
+
+    def prepare(self, dt: float) -> None:
+        """Fit the substeps to the control period ``dt`` [s] before a run (see the module docstring): the fewest
+        with h λ_max ≤ :data:`STIFFNESS_LIMIT` when they were not given; a ParameterError when the given ones are
+        too few. ``step`` calls it when ``dt`` changes."""
+        dt = positive(dt, "dt")
+        self._dt = dt
+        lam = max(self.passive_stiffness(self.q), self.passive_stiffness(self.robot.q_home))
+        if lam == 0.0:
+            self._stiffness = None
+            return
+        needed = max(1, math.ceil(dt * lam / STIFFNESS_LIMIT - 1e-9))
+        self._stiffness = (lam, needed)
+        if self._substeps_given:
+            if self.substeps < needed:
+                given = in_callers_terms(f"substeps={self.substeps}", f"--substeps {self.substeps}")
+                fix = in_callers_terms(f"substeps={needed} or more (or leave substeps unset: the plant picks them)",
+                                       f"--substeps {needed} or more (or leave --substeps out: the plant picks them)")
+                raise ParameterError(
+                    f"{given} leaves the unmodelled friction and damping unconverged at dt={dt:g} s: RK4 needs "
+                    f"h·λ ≤ {STIFFNESS_LIMIT:g} with λ = {lam:.4g} 1/s (the stiffest joint's (F_c/v_s + b)/J); "
+                    f"use {fix}")
+            return
+        if needed > MAX_SUBSTEPS:
+            raise ParameterError(
+                f"the unmodelled friction and damping need {needed} RK4 substeps per period at dt={dt:g} s "
+                f"(λ = {lam:.4g} 1/s, more than {MAX_SUBSTEPS}): give the joints armature, a larger friction "
+                "velocity v_s, or a smaller dt")
+        self.substeps = count(needed, "substeps")
+
     def passive_torque(self, v: np.ndarray) -> np.ndarray:
         """The unmodelled joint torque at velocity ``v``: −b v − F_c tanh(v / v_s) [N·m] (zeros without)."""
         return np.zeros(self.model.nv) if self._passive is None else self._passive(np.asarray(v, dtype=float))
@@ -118,6 +183,8 @@ class PinocchioPlant(PlantBase):
 
     def step(self, tau: np.ndarray, t: float, dt: float, disturbance=None) -> np.ndarray:
         """Advance (q, v) over [t, t + dt] with ``tau`` held; returns τ_d(t) (zeros without a disturbance)."""
+        if dt != self._dt:
+            self.prepare(dt)
         model, data, aba, integrate = self.model, self.data, pin.aba, pin.integrate
         q, v = self.q, self.v
         h = dt / self.substeps
@@ -196,6 +263,11 @@ class PinocchioPlant(PlantBase):
         if self.unmodelled is not None:
             out["unmodelled"] = self.unmodelled.as_dict()
             out["friction_model"] = f"smooth: -F_c tanh(v / {self.friction_velocity:g} rad/s)"
+        if self._stiffness is not None:
+            lam, needed = self._stiffness
+            how = "given" if self._substeps_given else "chosen"
+            out["substeps_rule"] = (f"{how}: h·λ_max = {self._dt / self.substeps * lam:.3g} <= {STIFFNESS_LIMIT:g} "
+                                    f"(λ_max = {lam:.4g} 1/s, {needed} needed at dt = {self._dt:g} s)")
         return out
 
     def __repr__(self) -> str:

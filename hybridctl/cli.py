@@ -120,8 +120,8 @@ def _add_plant_arguments(p, *, unmodelled: bool) -> None:
                             "<dynamics damping friction>, under any value given ('urdf,armature=0.01') "
                             "(default: none)")
         p.add_argument("--substeps", type=int, default=None, help="plant integration steps per control period "
-                       "(default: pinocchio takes the fewest that integrate the unmodelled friction and damping stably, 1 "
-                       "without them; mujoco 10)")
+                       "(default: pinocchio takes the fewest that integrate the unmodelled friction and damping "
+                       "stably, 1 without them; mujoco 10)")
 
 
 RUN_EPILOG = """\

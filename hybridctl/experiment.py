@@ -354,6 +354,74 @@ def _from_preset(preset, seed: int = 0, *, actual=None, load_geometry: bool = Fa
         meta={"preset": preset.name, "seed": seed})
 
 
+#: A joint is weak when its feedback would need a deflection above this [rad] to reject its model error.
+WEAK_DEFLECTION = 1.0
+
+#: The reference is sampled every this many seconds [s] along [0, T] for the model error of :func:`weak_joints`.
+WEAK_SAMPLE = 0.01
+
+
+def weak_joints(exp: Experiment, controller, *, limit: float = WEAK_DEFLECTION) -> list[dict]:
+    """The joints whose feedback stiffness is dwarfed by the model error they must reject (issue 23, defect 9).
+
+    Computed torque (8) leaves each joint the error dynamics ë + K_v ė + K_p e = M0⁻¹ Δ, with Δ the torque the
+    nominal model gets wrong. Along the reference (sampled every :data:`WEAK_SAMPLE` s)
+
+        Δ(t) = RNEA_actual(q_d, q̇_d, q̈_d) − RNEA_nominal(q_d, q̇_d, q̈_d) − τ_d(t)      [N·m]
+
+    (the perturbed arm's inverse dynamics against the nominal's, coupling and gravity included, and the
+    disturbance), and joint j's own feedback stiffness is k_j = M0_jj(q_home) · K_p,jj [N·m/rad]. The
+    *deflection* δ_j = max_t |Δ_j(t)| / k_j [rad] is the static error joint j's feedback needs to produce that
+    torque. A joint with δ_j > ``limit`` (default :data:`WEAK_DEFLECTION`, 1 rad: the error is as large as the
+    motion) is weak: its inertia is so small against what the model error pushes on it that CTC's feedback cannot
+    hold it (the robust terms of a hybrid controller must). That is honest CTC, but it should be said.
+
+    Parameters
+    ----------
+    exp:
+        The experiment (nominal and actual arms, reference, disturbance, T).
+    controller:
+        A controller with gains ``Kp`` (nv, nv) (every CTC-based one); without them: ``[]``.
+    limit:
+        The deflection [rad] above which a joint is weak.
+
+    Returns
+    -------
+    list of dict
+        One per weak joint, by index: ``joint`` (name), ``deflection`` δ_j [rad], ``stiffness`` k_j [N·m/rad],
+        ``torque_error`` max_t |Δ_j| [N·m].
+    """
+    import pinocchio as pin
+
+    Kp = getattr(controller, "Kp", None)
+    actual = exp.actual if isinstance(exp.actual, RobotModel) else getattr(exp.actual, "robot", None)
+    if Kp is None or not isinstance(actual, RobotModel):
+        return []
+    nom = exp.nominal
+    m0, d0, m1, d1 = nom.model, nom.create_data(), actual.model, actual.create_data()
+    worst = np.zeros(nom.nv)
+    for t in np.arange(0.0, exp.T + 1e-12, WEAK_SAMPLE):
+        q, v, a = (np.asarray(x, dtype=float) for x in exp.reference(float(t)))
+        delta = pin.rnea(m1, d1, q, v, a) - pin.rnea(m0, d0, q, v, a)
+        if exp.disturbance is not None:
+            delta = delta - np.asarray(exp.disturbance(float(t)), dtype=float)
+        np.maximum(worst, np.abs(delta), out=worst)
+    stiffness = np.diag(nom.mass_matrix(nom.q_home)) * np.diag(np.asarray(Kp, dtype=float))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        deflection = np.where(stiffness > 0, worst / stiffness, np.inf)
+    return [{"joint": nom.dof_names[j], "deflection": float(deflection[j]), "stiffness": float(stiffness[j]),
+             "torque_error": float(worst[j])} for j in np.flatnonzero(deflection > limit)]
+
+
+def weak_joints_note(found: list[dict], controller_name: str) -> str:
+    """One line for :func:`weak_joints`' findings (a ModelWarning's text)."""
+    listed = ", ".join(f"{w['joint']!r} (M0_jj·Kp = {w['stiffness']:.3g} N·m/rad against a model error of "
+                       f"{w['torque_error']:.3g} N·m: {w['deflection']:.3g} rad)" for w in found)
+    return (f"weak joints for {controller_name}: {listed}; their feedback stiffness is dwarfed by the model error "
+            "they must reject, so expect large tracking errors there (raise their Kp, or give the nominal model "
+            "the actual arm's inertias)")
+
+
 __all__ = ["Experiment", "controller_keywords", "preset_perturbation", "preset_actual", "preset_reference",
            "preset_home", "preset_disturbance", "preset_torque_scale", "preset_controller_params", "preset_controller",
-           "preset_initial_state"]
+           "preset_initial_state", "weak_joints", "weak_joints_note", "WEAK_DEFLECTION"]

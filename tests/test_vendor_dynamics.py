@@ -6,6 +6,7 @@ Each test names the defect of issue 23 it covers.
 
 from __future__ import annotations
 
+import json
 import warnings
 
 import numpy as np
@@ -191,3 +192,33 @@ def test_without_unmodelled_dynamics_the_default_is_one_substep():
     r = hc.simulate(robot, hc.ComputedTorque(robot), preset_reference(hc.presets["two_link"], robot), 0.01,
                     progress=False)
     assert r.meta["substeps"] == 1
+
+
+# -- defect 9: a weak joint is flagged ------------------------------------------------------------------------
+def test_a_weak_joint_is_flagged_at_build_and_in_the_summary(tmp_path, capsys):
+    """Defect 9: tiago_no_hand's last wrist joint has so little inertia that M0_jj·Kp_j is dwarfed by the model
+    error it must reject (CTC's L2 there is ~2 rad, ~30x its next joint's): said at build and in summary.json."""
+    out = tmp_path / "run"
+    code, _, err = _cli(["run", "--robot", "tiago_no_hand", "--controller", "ctc", "--duration", "0.05",
+                         "--out", str(out)], capsys)
+    assert code == 0, err
+    lines = [line for line in err.splitlines() if "weak" in line]
+    assert len(lines) == 1 and "'arm_7_joint'" in lines[0], err
+    weak = json.loads((out / "summary.json").read_text())["weak_joints"]
+    assert [w["joint"] for w in weak] == ["arm_7_joint"], weak
+    assert weak[0]["deflection"] > 1.0 and weak[0]["stiffness"] > 0 and weak[0]["torque_error"] > 0
+
+
+def test_the_papers_arm_has_no_weak_joint(tmp_path, capsys):
+    """Defect 9: the two-link paper case (masses x2, lengths x1.2) is not flagged: its joints' feedback stiffness
+    holds the model error to a fraction of a radian."""
+    from hybridctl.experiment import weak_joints
+
+    exp = hc.Experiment.from_preset(hc.presets["two_link"], 0)
+    found = weak_joints(exp, exp.controller("ctc"))
+    assert found == [], found
+    out = tmp_path / "run"
+    code, _, err = _cli(["run", "--robot", "two_link", "--controller", "ctc", "--duration", "0.05",
+                         "--out", str(out)], capsys)
+    assert code == 0 and "weak" not in err, err
+    assert json.loads((out / "summary.json").read_text())["weak_joints"] == []

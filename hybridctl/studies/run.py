@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from pathlib import Path
 
 import numpy as np
 
 from .._io import check_output_folder, write_json
-from ..errors import FrameNotFoundError, ParameterError
-from ..experiment import Experiment
+from ..errors import FrameNotFoundError, ModelWarning, ParameterError
+from ..experiment import Experiment, weak_joints, weak_joints_note
 from ..plants import parse_unmodelled
 from ._settings import check_horizon, seed_value
 
@@ -189,6 +190,9 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
     if not preset.paper or reference is not None:
         check_limits(exp.reference, nominal, exp.T)  # before simulating: which joint, when
     ctrl = exp.controller(controller, seed=net_seed, **overrides)
+    weak = weak_joints(exp, ctrl)
+    if weak:
+        warnings.warn(weak_joints_note(weak, controller), ModelWarning, stacklevel=2)
     live = None
     if viz:  # True, or a dict of viewer options {port, open, speed}; the dict receives "live"
         from ..viz import LiveViz, Viewer
@@ -210,7 +214,7 @@ def run(*, robot: str | None = None, urdf: str | None = None, actual_urdf: str |
                     "reference": exp.reference.describe() if hasattr(exp.reference, "describe") else None,
                     "params": overrides or None,
                     "nominal_urdf": str(nominal.urdf_path), "actual_urdf": str(exp.actual.urdf_path),
-                    "wall_time": wall, "effort_limit": [None if not np.isfinite(x) else float(x)
+                    "weak_joints": weak, "wall_time": wall, "effort_limit": [None if not np.isfinite(x) else float(x)
                                                         for x in nominal.effort_limit]})
     if out is not None:
         out = Path(out)

@@ -222,3 +222,30 @@ def test_the_papers_arm_has_no_weak_joint(tmp_path, capsys):
                          "--out", str(out)], capsys)
     assert code == 0 and "weak" not in err, err
     assert json.loads((out / "summary.json").read_text())["weak_joints"] == []
+
+
+# -- a campaign of a URDF: a record reruns alone ---------------------------------------------------------------
+def test_a_record_of_a_urdf_campaign_reruns_alone(write, tmp_path, capsys):
+    """A record of `sweep --urdf` could not be rerun (`rerun` and `Task.of` looked the robot up by the scenario's
+    name, the URDF's stem); with the campaign's config they rebuild the same preset and give the same record."""
+    from hybridctl.studies import scenarios as sc
+    from hybridctl.studies.campaign import rerun
+    from hybridctl.studies.tasks import Task, run_one
+
+    path = write(_arm(d1="", d2=""))
+    out = tmp_path / "camp"
+    code, _, err = _cli(["sweep", "--urdf", path, "--gravity", "9.0", "--controllers", "ctc", "--samples", "2",
+                         "--duration", "0.05", "--workers", "1", "--out", str(out)], capsys)
+    assert code == 0, err
+    line = [json.loads(x) for x in (out / "samples.jsonl").read_text().splitlines()][1]
+    cfg = json.loads((out / "campaign.json").read_text())["config"]
+    again = rerun(line, duration=0.05, robot=cfg)
+    again.pop("wall_time"), line.pop("wall_time")
+    assert again == line
+    task = Task.of(line["scenario"], "ctc", line["params"], 0.05, robot=cfg)
+    assert task.preset.gravity == 9.0 and isinstance(task.scenario, sc.Scenario)
+    again = run_one(task)
+    again.pop("wall_time")
+    assert again == line
+    with pytest.raises(hc.ModelNotFoundError, match=r"robot="):  # without it: what to pass, not a list of presets
+        rerun(line, duration=0.05)

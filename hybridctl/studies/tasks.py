@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import HybridCtlError
+from ..errors import HybridCtlError, ModelNotFoundError, ParameterError
 from ..experiment import Experiment
 from . import certified as _cc
 
@@ -67,15 +67,18 @@ class Task:
     trajectory: str | None = None
 
     @classmethod
-    def of(cls, scenario, controller: str, sample: dict, duration: float, dt: float = 1e-3, **options) -> Task:
+    def of(cls, scenario, controller: str, sample: dict, duration: float, dt: float = 1e-3, *, robot=None,
+           **options) -> Task:
         """A task of ``scenario`` (a Scenario or its name), its preset looked up once here (a door for Python
-        callers; the commands resolve at theirs and build tasks from the records)."""
-        from ..robots import resolve
-        from . import scenarios as sc
+        callers; the commands resolve at theirs and build tasks from the records).
 
-        scen = sc.get(scenario) if isinstance(scenario, str) else scenario
-        return cls(scenario=scen, preset=resolve(scen.preset), controller=controller, sample=sample,
-                   duration=duration, dt=dt, **options)
+        ``robot``: the campaign's robot where the scenario's name does not find it (a campaign of a URDF, or with
+        model options): a :class:`~hybridctl.robots.Preset`, a robot name or URDF path, or the campaign's config
+        (``campaign.json``'s ``"config"``, with its ``"robot"`` and ``"model"`` options); see :func:`campaign_preset`.
+        """
+        scen, preset = _scenario_and_preset(scenario, robot)
+        return cls(scenario=scen, preset=preset, controller=controller, sample=sample, duration=duration, dt=dt,
+                   **options)
 
     @property
     def simulator(self) -> str:
@@ -84,6 +87,41 @@ class Task:
 
     def replace(self, **changes) -> Task:
         return dataclasses.replace(self, **changes)
+
+
+def campaign_preset(robot):
+    """The :class:`~hybridctl.robots.Preset` a campaign ran: ``robot`` a Preset, a name or URDF path, or the
+    campaign's config (a dict with ``"robot"`` and optional ``"model"`` options, as ``campaign.json`` records it:
+    :func:`hybridctl.robots.model_source`)."""
+    from ..robots import Preset, resolve
+
+    if isinstance(robot, Preset):
+        return robot
+    if isinstance(robot, dict):
+        if "robot" not in robot:
+            raise ParameterError(f"robot: a campaign's config has a 'robot' entry (campaign.json's \"config\"); "
+                                 f"got the keys {sorted(robot)}")
+        return resolve(robot["robot"], **(robot.get("model") or {}))
+    return resolve(robot)
+
+
+def _scenario_and_preset(scenario, robot):
+    """(Scenario, Preset) of a scenario (or its name) and the campaign's robot (None: the scenario's own)."""
+    from ..robots import resolve
+    from . import scenarios as sc
+
+    preset = None if robot is None else campaign_preset(robot)
+    if not isinstance(scenario, str):
+        return scenario, preset if preset is not None else resolve(scenario.preset)
+    try:
+        scen = sc.get(scenario, preset=preset)
+    except ModelNotFoundError as exc:
+        if robot is not None:
+            raise
+        raise ModelNotFoundError(
+            f"scenario {scenario!r} is not a shipped one: a campaign of a URDF or with model options names its "
+            "robot in campaign.json's config; pass it, robot=json.load(open('campaign.json'))['config']") from exc
+    return scen, preset if preset is not None else resolve(scen.preset)
 
 
 def _base(task: Task):
@@ -360,23 +398,24 @@ def _certified_check(rec: dict, r, task: dict, actual, exp) -> None:
         _error(rec, exc)
 
 
-def rerun(record: dict, *, duration: float, dt: float = 1e-3, certificate=None, trajectory=None):
+def rerun(record: dict, *, duration: float, dt: float = 1e-3, certificate=None, trajectory=None, robot=None):
     """Re-run one line of samples.jsonl alone; returns its record (the same numbers, wall time aside).
+
+    ``robot``: the campaign's robot, needed where the record's scenario does not name a shipped one (a campaign of
+    a URDF or with model options): its config, ``json.load(open(out / "campaign.json"))["config"]``, or a Preset
+    (see :func:`campaign_preset`).
 
     ``certificate``: the campaign's :class:`~hybridctl.certificate.Certificate` (``<out>/certificate.json``) for a
     record of ``sweep --certificate`` (its plant is in the record; its hybrid controller and checks need it);
     ``trajectory``: the campaign's ``--trajectory`` file (``campaign.json``'s config names it).
     """
-    from ..robots import resolve
-    from . import scenarios as sc
-
-    scen = sc.get(record["scenario"])  # a record names its scenario: this door resolves it
-    task = Task(scenario=scen, preset=resolve(scen.preset), controller=record["controller"],
+    scen, preset = _scenario_and_preset(record["scenario"], robot)  # a record names its scenario: this door
+    task = Task(scenario=scen, preset=preset, controller=record["controller"],  # resolves it
                 sample=record["params"], duration=duration, dt=dt, plant=record.get("plant"),
                 certificate=None if certificate is None else _cc.CertifiedCampaign(certificate).task_data(),
                 trajectory=None if trajectory is None else str(trajectory))
     return run_one(task)
 
 
-__all__ = ["Task", "run_one", "run_batch", "rerun", "prepare", "batches", "prototypes_for", "prototype_key", "remember",
-           "PROTOTYPES"]
+__all__ = ["Task", "campaign_preset", "run_one", "run_batch", "rerun", "prepare", "batches", "prototypes_for",
+           "prototype_key", "remember", "PROTOTYPES"]

@@ -7,6 +7,7 @@ Each test names the defect of issue 23 it covers.
 from __future__ import annotations
 
 import json
+import re
 import warnings
 
 import numpy as np
@@ -249,3 +250,38 @@ def test_a_record_of_a_urdf_campaign_reruns_alone(write, tmp_path, capsys):
     assert again == line
     with pytest.raises(hc.ModelNotFoundError, match=r"robot="):  # without it: what to pass, not a list of presets
         rerun(line, duration=0.05)
+
+
+# -- the cross-check on an ill-conditioned arm ----------------------------------------------------------------
+def _icub():
+    return _load("icub", floating_base="fix", lock_joints=["neck_roll", "neck_yaw"])
+
+
+def test_check_judges_forward_dynamics_by_its_backward_error_on_an_ill_conditioned_arm():
+    """icub failed `check` on aba (1.04e-5 against 1e-6) though M agreed to 1.6e-9 and nle to 3e-10: the forward
+    gap is M's (MuJoCo's 1e-10 kg·m² floor on icub's point-mass links) times cond(M) ~5e4. The aba row is the
+    backward error of MuJoCo's q̈ in Pinocchio's equations, within tolerance; the forward gap and cond(M) are shown,
+    and the M row names the links MuJoCo's floor raised."""
+    pytest.importorskip("mujoco")
+    from hybridctl.studies.check import cross_check
+
+    report = cross_check(_icub(), T=0.1)
+    rows = {r.quantity: r for r in report.rows}
+    assert report.ok, report.table()
+    assert "forward gap" in rows["aba"].detail and "cond(M)" in rows["aba"].detail, rows["aba"].detail
+    forward = float(re.search(r"forward gap ([0-9.e+-]+)", rows["aba"].detail).group(1))
+    assert forward > 1e-6  # the forward gap alone would have failed: the row is judged on what means something
+    assert "r_hip_1" in rows["M"].detail and "boundinertia" in rows["M"].detail, rows["M"].detail
+
+
+def test_check_aba_still_fails_a_model_that_differs():
+    """The backward error still catches a model the engines read differently (a heavier link in Pinocchio only)."""
+    pytest.importorskip("mujoco")
+    import pinocchio as pin
+
+    from hybridctl.studies.check import cross_check
+
+    robot = hc.load_model("two_link")
+    robot.model.inertias[2] = pin.Inertia(5.0, robot.model.inertias[2].lever, robot.model.inertias[2].inertia)
+    rows = {r.quantity: r for r in cross_check(robot, samples=3, T=0.1).rows}
+    assert not rows["aba"].ok and rows["aba"].gap > 1e-3, rows["aba"]

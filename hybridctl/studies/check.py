@@ -10,8 +10,20 @@ plants. It reports, per quantity, the largest gap, where (joint names) and wheth
 tolerance. A failure points at a URDF MuJoCo and Pinocchio read differently (a mimic joint, an
 inertia frame, a joint MuJoCo fused), which would make any simulation result engine-dependent.
 
-Gaps of M, H and q̈ are relative: ``max |a − b| / max(1, max |b|)`` over the samples (units N·m·s²/rad,
-N·m, rad/s² below 1, relative above); the closed-loop gap is ``max |q_pin − q_mj|`` [rad].
+Gaps of M and H are relative: ``max |a − b| / max(1, max |b|)`` over the samples (units N·m·s²/rad,
+N·m below 1, relative above); the closed-loop gap is ``max |q_pin − q_mj|`` [rad].
+
+The forward dynamics q̈ are judged by their *backward error*: how much Pinocchio's equations of motion must change
+to be solved exactly by MuJoCo's acceleration q̈_mj,
+
+    η = ‖M q̈_mj + H − τ‖∞ / (‖M‖∞ ‖q̈_mj‖∞ + ‖H‖∞ + ‖τ‖∞)          (M, H Pinocchio's),
+
+the largest over the samples (Rigal and Gaches' normwise backward error, a relative size comparable with the M and
+H gaps). The forward gap ``|q̈_pin − q̈_mj| / max(1, |q̈_mj|)`` is that times up to cond(M): on an ill-conditioned
+arm (point-mass links, light wrists far from the root; cond(M) in the tens of thousands) two engines that agree on
+M to 1e-9 differ in q̈ by 1e-5, which says nothing about the model. It is shown in the row's detail with cond(M) at
+its sample, not judged. Where M differs because MuJoCo raised a link's inertia to its floor (``boundinertia``:
+MuJoCo refuses a moving point mass), the M row names those links.
 """
 
 from __future__ import annotations
@@ -24,7 +36,7 @@ import pinocchio as pin
 from .._validate import count, positive
 from ..models import as_robot_model
 
-#: Default tolerances: relative for M, nle, aba; rad for the closed loop.
+#: Default tolerances: relative for M, nle, the backward error for aba (module docstring); rad for the closed loop.
 TOLERANCES = {"M": 1e-6, "nle": 1e-6, "aba": 1e-6, "closed_loop": 1e-6}
 
 
@@ -115,6 +127,54 @@ class _Gap:
             self.gap, self.index, self.sample = g, tuple(int(i) for i in k), sample
 
 
+class _Backward:
+    """Running largest backward error of MuJoCo's q̈ in Pinocchio's equations, and the forward gap beside it."""
+
+    def __init__(self):
+        self.gap, self.index, self.sample = 0.0, 0, 0
+        self.forward, self.cond = 0.0, 1.0
+
+    def add(self, M, h, tau, a_mj, a_pin, sample: int) -> None:
+        r = np.abs(M @ a_mj + h - tau)
+        scale = np.abs(M).sum(axis=1).max() * np.abs(a_mj).max() + np.abs(h).max() + np.abs(tau).max()
+        g = float(r.max() / scale) if scale > 0 and np.all(np.isfinite(r)) else float("inf") if scale > 0 else 0.0
+        forward = float(np.abs(a_pin - a_mj).max() / max(1.0, float(np.abs(a_mj).max())))
+        if forward >= self.forward:
+            self.forward, self.cond = forward, float(np.linalg.cond(M))
+        if g >= self.gap:
+            self.gap, self.index, self.sample = g, int(np.argmax(np.nan_to_num(r, nan=np.inf))), sample
+
+    @property
+    def detail(self) -> str:
+        return f"(sample {self.sample}, backward error; forward gap {self.forward:.2e} at cond(M) {self.cond:.2g})"
+
+
+def _floored_links(robot, boundinertia: float) -> list[str]:
+    """The moving links of the URDF with a mass whose smallest principal inertia MuJoCo raises to ``boundinertia``
+    [kg·m²] (its bodies are the URDF's links: the plant turns static-body fusion off)."""
+    from ..models import read_urdf_facts
+
+    if robot.urdf_path is None:
+        return []
+    facts = read_urdf_facts(robot.urdf_path)
+    static, out = facts.static_links(), []
+    for name, inertial in facts.links.items():
+        if inertial is None or name in static:
+            continue
+        mass, inertia = inertial.find("mass"), inertial.find("inertia")
+        try:
+            m = float(mass.get("value")) if mass is not None else 0.0
+            i = {k: float(inertia.get(k, 0.0)) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")} \
+                if inertia is not None else dict.fromkeys(("ixx", "ixy", "ixz", "iyy", "iyz", "izz"), 0.0)
+        except (TypeError, ValueError):
+            continue
+        full = np.array([[i["ixx"], i["ixy"], i["ixz"]], [i["ixy"], i["iyy"], i["iyz"]],
+                         [i["ixz"], i["iyz"], i["izz"]]])
+        if m > 0 and np.linalg.eigvalsh(full).min() < boundinertia:
+            out.append(name)
+    return out
+
+
 def _closed_loop(robot, plant_mj, T: float, dt: float, substeps: int) -> tuple[float, int, float]:
     """Computed torque of ``robot`` on itself on both plants: (max |Δq| [rad], joint index, time [s])."""
     from ..controllers.ctc import ComputedTorque
@@ -178,20 +238,28 @@ def cross_check(robot, *, samples: int = 20, seed: int = 0, T: float = 0.5, dt: 
     model, data = robot.model, robot.model.createData()
     rng = np.random.default_rng(seed)
     pin.seed(seed)
-    gaps = {"M": _Gap(), "nle": _Gap(), "aba": _Gap()}
+    gaps = {"M": _Gap(), "nle": _Gap()}
+    backward = _Backward()
     for s in range(samples):
         q, v, tau = _random_state(robot, rng)
         M_mj, h_mj, a_mj = _mujoco_terms(plant, q, v, tau)
         M = pin.crba(model, data, q)
         M = np.triu(M) + np.triu(M, 1).T
+        h = pin.nonLinearEffects(model, data, q, v)
         gaps["M"].add(M, M_mj, s)
-        gaps["nle"].add(pin.nonLinearEffects(model, data, q, v), h_mj, s)
-        gaps["aba"].add(pin.aba(model, data, q, v, tau), a_mj, s)
+        gaps["nle"].add(h, h_mj, s)
+        backward.add(M, h, tau, a_mj, pin.aba(model, data, q, v, tau), s)
     names = robot.dof_names
     rows = []
+    floored = _floored_links(robot, plant.boundinertia)
     for key, g in gaps.items():
         where = "/".join(names[i] for i in g.index)
-        rows.append(CheckRow(key, g.gap, where, tol[key], f"(sample {g.sample})"))
+        detail = f"(sample {g.sample})"
+        if key == "M" and floored:
+            detail += (f"; MuJoCo raised the inertia of links {floored} to its floor boundinertia = "
+                       f"{plant.boundinertia:g} kg·m²")
+        rows.append(CheckRow(key, g.gap, where, tol[key], detail))
+    rows.append(CheckRow("aba", backward.gap, names[backward.index], tol["aba"], backward.detail))
     gap, j, t = _closed_loop(robot, plant, T, dt, substeps)
     rows.append(CheckRow("closed_loop", gap, names[j], tol["closed_loop"], f"(t={t:.3f} s, CTC, {T:g} s)"))
     settings = {"samples": samples, "seed": seed, "T": T, "dt": dt, "substeps": substeps, "tolerances": tol,

@@ -896,10 +896,38 @@ def _mimic_policy(facts: _UrdfFacts, lock_joints: tuple[str, ...], mimic: str, w
         names |= {j.name, j.mimic}
     extra = [j.name for j in facts.joints if j.name in names & movable and j.name not in locked]
     if warn:
+        arm, beyond = _arm_joints(facts, extra, movable - locked)
+        honest = (f"; {arm} are not a gripper's: the arm's joints {_names(beyond)} move beyond them, and the arm "
+                  "loses these degrees of freedom" if arm else "")
         warnings.warn(f"the mimic-coupled joints {extra} of {where} are locked at the home posture (hybridctl "
-                      f"drives every joint on its own; {_refuse_mimic_terms()} refuses them instead)",
+                      f"drives every joint on its own; {_refuse_mimic_terms()} refuses them instead){honest}",
                       ModelWarning, stacklevel=4)
     return lock_joints + tuple(extra)
+
+
+def _arm_joints(facts: _UrdfFacts, coupled: list[str], movable: set[str]) -> tuple[list[str], list[str]]:
+    """The ``coupled`` joints that are not a gripper's (movable joints outside the coupled set hang beyond them: the
+    rest of an arm, not a finger), and those joints."""
+    children = collections.defaultdict(list)
+    for j in facts.joints:
+        children[j.parent].append(j)
+    by_name = {j.name: j for j in facts.joints}
+    arm, beyond = [], []
+    for name in coupled:
+        stack, seen, below = [by_name[name].child], set(), []
+        while stack:
+            link = stack.pop()
+            if link in seen:
+                continue
+            seen.add(link)
+            for j in children.get(link, ()):
+                if j.name in movable and j.name not in coupled:
+                    below.append(j.name)
+                stack.append(j.child)
+        if below:
+            arm.append(name)
+            beyond += [b for b in below if b not in beyond]
+    return arm, beyond
 
 
 def _free_joint_policy(facts: _UrdfFacts, lock_joints: tuple[str, ...], floating_base: str, where: str):

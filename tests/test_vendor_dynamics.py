@@ -285,3 +285,38 @@ def test_check_aba_still_fails_a_model_that_differs():
     robot.model.inertias[2] = pin.Inertia(5.0, robot.model.inertias[2].lever, robot.model.inertias[2].inertia)
     rows = {r.quantity: r for r in cross_check(robot, samples=3, T=0.1).rows}
     assert not rows["aba"].ok and rows["aba"].gap > 1e-3, rows["aba"]
+
+
+# -- the default mimic locking says when it locks an arm joint ------------------------------------------------
+_MIMIC_ARM = f"""<?xml version="1.0"?>
+<robot name="linkage">
+  <link name="base"/>
+  <joint name="shoulder" type="revolute"><parent link="base"/><child link="l1"/><origin xyz="0 0 0.1"/>
+    <axis xyz="0 0 1"/>{_LIMIT}</joint>
+  <link name="l1">{_inertial("1.0", "0.01")}</link>
+  <joint name="elbow_passive" type="revolute"><parent link="l1"/><child link="l2"/><origin xyz="0.2 0 0"/>
+    <axis xyz="0 1 0"/>{_LIMIT}<mimic joint="shoulder" multiplier="-1"/></joint>
+  <link name="l2">{_inertial("0.5", "0.005")}</link>
+  <joint name="wrist" type="revolute"><parent link="l2"/><child link="l3"/><origin xyz="0.2 0 0"/>
+    <axis xyz="0 1 0"/>{_LIMIT}</joint>
+  <link name="l3">{_inertial("0.3", "0.003")}</link>
+</robot>
+"""
+
+
+def test_mimic_locking_says_when_it_locks_joints_of_the_arm(write):
+    """A <mimic> follower that is not a gripper's (a linkage's passive joint, with the arm beyond it) is locked with
+    its leader by default; the one line says so: those are arm joints, not a gripper's."""
+    with pytest.warns(ModelWarning) as caught:
+        robot = hc.load_model(write(_MIMIC_ARM), load_geometry=False)
+    assert robot.dof_names == ["wrist"]
+    notes = [str(w.message) for w in caught if "mimic" in str(w.message)]
+    assert len(notes) == 1 and "\n" not in notes[0], notes
+    assert "not a gripper" in notes[0] and "'shoulder'" in notes[0] and "'wrist'" in notes[0], notes[0]
+
+
+def test_mimic_locking_of_a_gripper_does_not_call_it_an_arm(write):
+    with pytest.warns(ModelWarning) as caught:
+        hc.load_model("panda", load_geometry=False)
+    notes = [str(w.message) for w in caught if "mimic" in str(w.message)]
+    assert len(notes) == 1 and "not a gripper" not in notes[0], notes

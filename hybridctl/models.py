@@ -647,11 +647,13 @@ def _check_mass_matrix(robot: RobotModel, facts: _UrdfFacts | None, where: str) 
     if not bad:
         names = [robot.dof_names[i] for i in np.flatnonzero(np.abs(vec[:, 0]) > 0.1)]
         bad = [repr(n) for n in names]
-    raise SingularMassMatrixError(
+    exc = SingularMassMatrixError(
         f"the joint-space inertia M(q) of {where} is singular at the home posture (smallest eigenvalue "
         f"{lam[0]:.3g}, largest {lam[-1]:.3g}); the joints {', '.join(bad)} carry no mass or inertia. "
         f"Give those links an <inertial>, or lock the joints ({lock_terms(names)})"
     )
+    exc.joints = tuple(names)
+    raise exc
 
 
 def lock_terms(joints) -> str:
@@ -1102,7 +1104,7 @@ def load_model(
             raise UnsupportedJointError(
                 f"robot {src.name!r} has a floating base (example-robot-data loads it with a free-flyer "
                 f"root joint); hybridctl controls fixed-base robots: pass {_fix_base_terms()} to bolt its "
-                "base to the world"
+                f"base to the world{_also_massless(src, lock_joints, mimic, fix_inertia)}"
             )
         warnings.warn(f"{_fix_base_terms()}: robot {src.name!r} has a floating base; it is bolted to the world",
                       ModelWarning, stacklevel=2)
@@ -1121,6 +1123,21 @@ def load_model(
         fix_inertia=fix_inertia,
         mimic=mimic,
     )
+
+
+def _also_massless(src: _Source, lock_joints, mimic: str, fix_inertia: bool) -> str:
+    """What a floating-base refusal adds when the bolted robot would be refused next for massless joints: the lock
+    that gets it past both in one try ("" when none is needed or the bolted robot fails otherwise)."""
+    try:
+        build_from_urdf(src.urdf, package_dirs=src.package_dirs, name=src.name, lock_joints=lock_joints,
+                        load_geometry=False, srdf=src.srdf, floating_base="fix", warn=False,
+                        fix_inertia=fix_inertia, mimic=mimic)
+    except SingularMassMatrixError as exc:
+        joints = [*lock_joints, *getattr(exc, "joints", ())]
+        return f" and lock its joints that carry no mass ({lock_terms(joints)})" if joints else ""
+    except (URDFError, ParameterError):  # refused for another reason: said when the user gets there
+        return ""
+    return ""
 
 
 def check_same_joints(nominal: RobotModel, actual: RobotModel) -> None:

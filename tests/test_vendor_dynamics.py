@@ -320,3 +320,13 @@ def test_mimic_locking_of_a_gripper_does_not_call_it_an_arm(write):
         hc.load_model("panda", load_geometry=False)
     notes = [str(w.message) for w in caught if "mimic" in str(w.message)]
     assert len(notes) == 1 and "not a gripper" not in notes[0], notes
+
+
+# -- icub: the refusal names every flag it needs -----------------------------------------------------------------
+def test_a_floating_base_refusal_also_names_the_massless_joints_to_lock(capsys):
+    """icub took two refusals to load (the floating base, then its massless neck joints): the first names both."""
+    with pytest.raises(hc.UnsupportedJointError, match=r"floating_base='fix'.*lock_joints=\['neck_roll', 'neck_yaw'\]"):
+        hc.load_model("icub", load_geometry=False)
+    code, _, err = _cli(["check", "--robot", "icub"], capsys)
+    assert code == 2 and "--floating-base fix" in err and "--lock neck_roll,neck_yaw" in err, err
+    assert _icub().nv > 0  # and with those two it loads

@@ -30,7 +30,8 @@ which is a viscous damper of slope F_c / v_s below |q̇| ≈ v_s and within 1 �
 F_c sgn(q̇) above 3 v_s. The two models differ near velocity reversals; the gap is measured in
 ``tests/test_unmodelled.py`` and ``benchmarks/bench_plants.py`` and reported, not hidden. Note the
 stiffness: RK4 on F_c / v_s needs h F_c / (v_s J) ≲ 2.8 for a joint of effective inertia J, so small
-v_s needs ``substeps``.
+v_s needs ``substeps``: the Pinocchio plant picks them from that criterion when a run starts, and refuses
+too few given (:mod:`hybridctl.plants.pinocchio`).
 
 Realistic values per robot, with their sources, are robot data: :func:`hybridctl.robots.unmodelled_defaults`
 and :func:`hybridctl.robots.unmodelled_source`. This module takes values, never robot names.

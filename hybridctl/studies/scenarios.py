@@ -98,7 +98,7 @@ def _variants(p) -> dict[str, Scenario]:
         spec = unmodelled_defaults(p)
     except ParameterError:  # a generic robot without effort limits: no rule to scale them from
         return out
-    # the joint friction, damping and rotor inertia real arms have and no URDF carries; the smooth
+    # the joint friction, damping and rotor inertia real arms have (not a URDF's own <dynamics>); the smooth
     # friction law of the Pinocchio plant is stiff on light wrists, hence 10 RK4 steps per period
     out[f"{name}/unmodelled"] = dataclasses.replace(
         base, name=f"{name}/unmodelled", unmodelled=spec, substeps=10, notes=unmodelled_source(name))

@@ -186,6 +186,17 @@ def test_cli_refuses_too_few_substeps_in_its_own_terms(capsys):
     assert len(err.strip().splitlines()[-1]) > 0 and "Traceback" not in err
 
 
+def test_friction_too_stiff_for_any_sensible_substeps_is_refused_naming_the_joint(capsys):
+    """Defect 8: tiago's own <dynamics> (friction 1 N·m on a wrist of ~1e-6 kg·m²) would need thousands of substeps;
+    the refusal names the joint and the ways on (armature, a smaller --dt), and with an armature it runs."""
+    code, _, err = _cli(["run", "--robot", "tiago_no_hand", "--controller", "ctc", "--duration", "0.01",
+                         "--unmodelled", "urdf"], capsys)
+    assert code == 2 and "'arm_7_joint'" in err and "armature=" in err and "--dt" in err, err
+    code, _, err = _cli(["run", "--robot", "tiago_no_hand", "--controller", "ctc", "--duration", "0.01",
+                         "--unmodelled", "urdf,armature=0.01"], capsys)
+    assert code == 0, err
+
+
 def test_without_unmodelled_dynamics_the_default_is_one_substep():
     from hybridctl.experiment import preset_reference
 

@@ -126,13 +126,18 @@ class PinocchioPlant(PlantBase):
     def passive_stiffness(self, q) -> float:
         """λ_max [1/s] of the unmodelled torque at configuration ``q``: the largest eigenvalue of M(q)⁻¹ K,
         K = diag(F_c / v_s + b) its slope at rest, M with the armature (0 without damping or friction)."""
+        return self._stiffest(q)[0]
+
+    def _stiffest(self, q) -> tuple[float, int]:
+        """(λ_max [1/s], the index of the joint its mode moves most) at ``q``; (0, 0) without damping or friction."""
         um = self.unmodelled
         if um is None or not (np.any(um.friction) or np.any(um.damping)):
-            return 0.0
+            return 0.0, 0
         k = np.sqrt(um.friction / self.friction_velocity + um.damping)
         M = pin.crba(self.model, self.data, np.asarray(q, dtype=float))
         M = np.triu(M) + np.triu(M, 1).T
-        return float(np.linalg.eigvalsh(k[:, None] * np.linalg.inv(M) * k[None, :]).max())
+        lam, vec = np.linalg.eigh(k[:, None] * np.linalg.inv(M) * k[None, :])
+        return float(lam[-1]), int(np.argmax(np.abs(vec[:, -1])))
 
     def prepare(self, dt: float) -> None:
         """Fit the substeps to the control period ``dt`` [s] before a run (see the module docstring): the fewest
@@ -140,12 +145,13 @@ class PinocchioPlant(PlantBase):
         too few. ``step`` calls it when ``dt`` changes."""
         dt = positive(dt, "dt")
         self._dt = dt
-        lam = max(self.passive_stiffness(self.q), self.passive_stiffness(self.robot.q_home))
+        lam, j = max(self._stiffest(self.q), self._stiffest(self.robot.q_home))
         if lam == 0.0:
             self._stiffness = None
             return
         needed = max(1, math.ceil(dt * lam / STIFFNESS_LIMIT - 1e-9))
         self._stiffness = (lam, needed)
+        joint = self.robot.dof_names[j]
         if self._substeps_given:
             if self.substeps < needed:
                 given = in_callers_terms(f"substeps={self.substeps}", f"--substeps {self.substeps}")
@@ -153,14 +159,16 @@ class PinocchioPlant(PlantBase):
                                        f"--substeps {needed} or more (or leave --substeps out: the plant picks them)")
                 raise ParameterError(
                     f"{given} leaves the unmodelled friction and damping unconverged at dt={dt:g} s: RK4 needs "
-                    f"h·λ ≤ {STIFFNESS_LIMIT:g} with λ = {lam:.4g} 1/s (the stiffest joint's (F_c/v_s + b)/J); "
-                    f"use {fix}")
+                    f"h·λ ≤ {STIFFNESS_LIMIT:g} with λ = {lam:.4g} 1/s ((F_c/v_s + b)/J, stiffest at joint "
+                    f"{joint!r}); use {fix}")
             return
         if needed > MAX_SUBSTEPS:
+            ways = in_callers_terms("armature (unmodelled={..., 'armature': ...}), a larger friction_velocity, or "
+                                    "a smaller dt", "armature (--unmodelled ...,armature=KG_M2) or a smaller --dt")
             raise ParameterError(
                 f"the unmodelled friction and damping need {needed} RK4 substeps per period at dt={dt:g} s "
-                f"(λ = {lam:.4g} 1/s, more than {MAX_SUBSTEPS}): give the joints armature, a larger friction "
-                "velocity v_s, or a smaller dt")
+                f"(λ = {lam:.4g} 1/s, more than {MAX_SUBSTEPS}; stiffest at joint {joint!r}, whose inertia is small "
+                f"against F_c/v_s + b): give the joints {ways}")
         self.substeps = count(needed, "substeps")
 
     def passive_torque(self, v: np.ndarray) -> np.ndarray:

@@ -341,3 +341,26 @@ def test_a_floating_base_refusal_also_names_the_massless_joints_to_lock(capsys):
     code, _, err = _cli(["check", "--robot", "icub"], capsys)
     assert code == 2 and "--floating-base fix" in err and "--lock neck_roll,neck_yaw" in err, err
     assert _icub().nv > 0  # and with those two it loads
+
+
+def test_two_urdfs_of_one_name_in_one_process_get_their_own_actual_arms(tmp_path):
+    """The per-process cache of perturbed arms was keyed by the preset's name: a second campaign of another
+    `vendor.urdf` (or the same with other model options) in the same process got the first one's arm
+    (ModelMismatchError: 'only in nominal: ['j2']')."""
+    from hybridctl.robots import preset_for
+    from hybridctl.studies import scenarios as sc
+    from hybridctl.studies.tasks import Task, run_one
+
+    (tmp_path / "a").mkdir(), (tmp_path / "b").mkdir()
+    paths = [tmp_path / d / "vendor.urdf" for d in "ab"]
+    for p in paths:
+        p.write_text(_arm(d1="", d2=""))
+    recs = []
+    for path, lock in zip(paths, (["j2"], [])):
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", ModelWarning)
+            preset = preset_for(str(path), lock_joints=lock)
+        scen = sc.get("default", preset.name, preset=preset)
+        recs.append(run_one(Task.of(scen, "ctc", scen.sample(0, 0), 0.02, robot=preset)))
+    assert [r["status"] for r in recs] == ["ok", "ok"], recs
+    assert [len(r["L2"]) for r in recs] == [1, 2]

@@ -131,8 +131,8 @@ def _base(task: Task):
                                         "scenario": task.scenario.name, "params": s}
 
 
-#: Perturbed arms built in this process, by preset and perturbation (the controllers of one sample share
-#: theirs: a batch holds a sample's runs of two controllers, see :func:`batches`); a few dozen at most.
+#: Perturbed arms built in this process, by preset (the whole record) and perturbation (the controllers of one
+#: sample share theirs: a batch holds a sample's runs of two controllers, see :func:`batches`); a few dozen at most.
 _ACTUALS: dict = {}
 _ACTUALS_MAX = 32
 
@@ -141,7 +141,8 @@ def _actual(p, kw: dict):
     """``perturb(p.nominal(), **kw)``, built once per process for the same preset and keywords."""
     from ..perturbation import cache_dir, perturb
 
-    key = (p.name, repr(sorted(kw.items())), str(cache_dir()))  # another cache folder: written there too
+    # the preset itself, not its name: two URDFs of one stem, or one with other model options, are other arms
+    key = (p, repr(sorted(kw.items())), str(cache_dir()))  # another cache folder: written there too
     actual = _ACTUALS.get(key)
     if actual is None:
         actual = perturb(p.nominal(), load_geometry=False, **kw)
@@ -229,8 +230,8 @@ _PROTOTYPES_MAX = 8
 def prototype_key(exp, name: str, net_seed, dt: float) -> tuple:
     """What a controller of ``exp`` depends on: its name, network seed, control period, the nominal arm and the
     experiment's parameters for it (never the sample's plant, nor the scenario otherwise)."""
-    return (name, net_seed, float(dt), exp.nominal.name, str(exp.nominal.urdf_path),
-            repr(exp.controller_params.get(name)))
+    return (name, net_seed, float(dt), exp.nominal.name, str(exp.nominal.urdf_path), tuple(exp.nominal.locked_joints),
+            tuple(exp.nominal.gravity.tolist()), repr(exp.controller_params.get(name)))
 
 
 def remember(key: tuple, controller) -> None:

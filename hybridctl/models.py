@@ -150,6 +150,15 @@ class RobotModel:
         lim = np.array(self.model.velocityLimit, dtype=float)
         return np.where(lim > 0, lim, np.inf)
 
+    @property
+    def joint_dynamics(self) -> dict:
+        """The URDF's own joint dynamics, ``{"damping": (nv,) [N·m·s/rad], "friction": (nv,) [N·m]}``: its
+        ``<dynamics damping friction>`` per velocity coordinate (zeros where absent), as Pinocchio's parser reads
+        them into ``model.damping`` / ``model.friction``. The rigid-body model of Eq. (5) leaves them out; a plant
+        simulates them with ``unmodelled="urdf"`` (:mod:`hybridctl.plants.unmodelled`)."""
+        return {"damping": np.array(self.model.damping, dtype=float),
+                "friction": np.array(self.model.friction, dtype=float)}
+
     def create_data(self) -> pin.Data:
         """A fresh ``pin.Data`` for this model (one per thread / per user of the model)."""
         return self.model.createData()
@@ -648,11 +657,13 @@ def _check_mass_matrix(robot: RobotModel, facts: _UrdfFacts | None, where: str) 
     if not bad:
         names = [robot.dof_names[i] for i in np.flatnonzero(np.abs(vec[:, 0]) > 0.1)]
         bad = [repr(n) for n in names]
-    raise SingularMassMatrixError(
+    exc = SingularMassMatrixError(
         f"the joint-space inertia M(q) of {where} is singular at the home posture (smallest eigenvalue "
         f"{lam[0]:.3g}, largest {lam[-1]:.3g}); the joints {', '.join(bad)} carry no mass or inertia. "
         f"Give those links an <inertial>, or lock the joints ({lock_terms(names)})"
     )
+    exc.joints = tuple(names)
+    raise exc
 
 
 def lock_terms(joints) -> str:
@@ -932,6 +943,31 @@ def _unlimit(model: pin.Model, joints: Sequence[str], where: str, warn: bool) ->
         )
 
 
+def _names(names: list[str], at_most: int = 6) -> str:
+    """``names`` for a one-line message: all of them, or the first few and how many more."""
+    if len(names) <= at_most:
+        return str(names)
+    return f"{names[:at_most - 2]} and {len(names) - at_most + 2} more"
+
+
+def _note_joint_dynamics(model: pin.Model, where: str) -> None:
+    """One ModelWarning when the file gives its (unlocked) joints damping or friction the nominal model ignores."""
+    dofs = {}
+    for jid in range(1, model.njoints):
+        j = model.joints[jid]
+        dofs.update({i: model.names[jid] for i in range(j.idx_v, j.idx_v + j.nv)})
+    parts = []
+    for key, what, unit in (("damping", "viscous damping", "N·m·s/rad"), ("friction", "Coulomb friction", "N·m")):
+        arr = np.asarray(getattr(model, key), dtype=float)
+        on = [dofs[i] for i in np.flatnonzero(arr)]
+        if on:
+            parts.append(f"{what} on {_names(list(dict.fromkeys(on)))} (up to {np.nanmax(np.abs(arr)):.3g} {unit})")
+    if parts:
+        way = in_callers_terms("unmodelled='urdf' on the plant", "--unmodelled urdf")
+        warnings.warn(f"{where} gives joint dynamics the nominal model leaves out: {'; '.join(parts)}; the actual "
+                      f"arm simulates them with {way}", ModelWarning, stacklevel=4)
+
+
 def _refuse_mimic_terms() -> str:
     return in_callers_terms("mimic='error'", "--mimic error")
 
@@ -955,10 +991,38 @@ def _mimic_policy(facts: _UrdfFacts, lock_joints: tuple[str, ...], mimic: str, w
         names |= {j.name, j.mimic}
     extra = [j.name for j in facts.joints if j.name in names & movable and j.name not in locked]
     if warn:
+        arm, beyond = _arm_joints(facts, extra, movable - locked)
+        honest = (f"; {arm} are not a gripper's: the arm's joints {_names(beyond)} move beyond them, and the arm "
+                  "loses these degrees of freedom" if arm else "")
         warnings.warn(f"the mimic-coupled joints {extra} of {where} are locked at the home posture (hybridctl "
-                      f"drives every joint on its own; {_refuse_mimic_terms()} refuses them instead)",
+                      f"drives every joint on its own; {_refuse_mimic_terms()} refuses them instead){honest}",
                       ModelWarning, stacklevel=4)
     return lock_joints + tuple(extra)
+
+
+def _arm_joints(facts: _UrdfFacts, coupled: list[str], movable: set[str]) -> tuple[list[str], list[str]]:
+    """The ``coupled`` joints that are not a gripper's (movable joints outside the coupled set hang beyond them: the
+    rest of an arm, not a finger), and those joints."""
+    children = collections.defaultdict(list)
+    for j in facts.joints:
+        children[j.parent].append(j)
+    by_name = {j.name: j for j in facts.joints}
+    arm, beyond = [], []
+    for name in coupled:
+        stack, seen, below = [by_name[name].child], set(), []
+        while stack:
+            link = stack.pop()
+            if link in seen:
+                continue
+            seen.add(link)
+            for j in children.get(link, ()):
+                if j.name in movable and j.name not in coupled:
+                    below.append(j.name)
+                stack.append(j.child)
+        if below:
+            arm.append(name)
+            beyond += [b for b in below if b not in beyond]
+    return arm, beyond
 
 
 def _free_joint_policy(facts: _UrdfFacts, lock_joints: tuple[str, ...], floating_base: str, where: str):
@@ -1025,6 +1089,8 @@ def build_from_urdf(
     else:
         model, q_lock, home = full, None, home_full
     _unlimit(model, zero_range, where, warn)
+    if warn:
+        _note_joint_dynamics(model, where)
     g = _gravity_vector(gravity)
     if g is not None:
         model.gravity.linear = g
@@ -1131,7 +1197,7 @@ def load_model(
             raise UnsupportedJointError(
                 f"robot {src.name!r} has a floating base (example-robot-data loads it with a free-flyer "
                 f"root joint); hybridctl controls fixed-base robots: pass {_fix_base_terms()} to bolt its "
-                "base to the world"
+                f"base to the world{_also_massless(src, lock_joints, mimic, fix_inertia)}"
             )
         warnings.warn(f"{_fix_base_terms()}: robot {src.name!r} has a floating base; it is bolted to the world",
                       ModelWarning, stacklevel=2)
@@ -1150,6 +1216,21 @@ def load_model(
         fix_inertia=fix_inertia,
         mimic=mimic,
     )
+
+
+def _also_massless(src: _Source, lock_joints, mimic: str, fix_inertia: bool) -> str:
+    """What a floating-base refusal adds when the bolted robot would be refused next for massless joints: the lock
+    that gets it past both in one try ("" when none is needed or the bolted robot fails otherwise)."""
+    try:
+        build_from_urdf(src.urdf, package_dirs=src.package_dirs, name=src.name, lock_joints=lock_joints,
+                        load_geometry=False, srdf=src.srdf, floating_base="fix", warn=False,
+                        fix_inertia=fix_inertia, mimic=mimic)
+    except SingularMassMatrixError as exc:
+        joints = [*lock_joints, *getattr(exc, "joints", ())]
+        return f" and lock its joints that carry no mass ({lock_terms(joints)})" if joints else ""
+    except (URDFError, ParameterError):  # refused for another reason: said when the user gets there
+        return ""
+    return ""
 
 
 def check_same_joints(nominal: RobotModel, actual: RobotModel) -> None:

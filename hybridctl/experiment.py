@@ -325,7 +325,7 @@ def _check_armature(nominal, unmodelled) -> None:
     """Refuse an unmodelled armature above :data:`MAX_ARMATURE_RATIO` times the arm's inertia (ParameterError)."""
     from .plants import unmodelled_spec
 
-    spec = unmodelled_spec(unmodelled, nominal.dof_names)
+    spec = unmodelled_spec(unmodelled, nominal.dof_names, nominal.joint_dynamics)
     if spec is None or not np.any(spec.armature):
         return
     scale = float(np.max(np.diag(nominal.mass_matrix(np.asarray(nominal.q_home, dtype=float)))))

@@ -181,7 +181,9 @@ def test_every_malformed_recording_is_one_line_from_python_and_the_cli(recording
         proc = subprocess.run([sys.executable, "-m", "hybridctl.cli", "trajectory", str(path), "--robot", "panda"],
                               capture_output=True, text=True, timeout=120, cwd=ROOT)
         assert proc.returncode in (1, 2), (what, proc.returncode, proc.stderr)
-        assert "Traceback" not in proc.stderr and len(proc.stderr.strip().splitlines()) == 1, (what, proc.stderr)
+        # one line of refusal (the robot's own model warnings, e.g. the Panda's <dynamics>, are lines of their own)
+        refusal = [x for x in proc.stderr.strip().splitlines() if ": warning: " not in x]
+        assert "Traceback" not in proc.stderr and len(refusal) == 1, (what, proc.stderr)
         assert str(path) in proc.stderr, (what, proc.stderr)
 
 

@@ -13,10 +13,11 @@ Each preset has a ``<preset>/default`` scenario; more are listed in :data:`SCENA
 from __future__ import annotations
 
 import dataclasses
+import warnings
 
 import numpy as np
 
-from ..errors import ModelNotFoundError, ParameterError
+from ..errors import ModelNotFoundError, ModelWarning, ParameterError
 from ..models import erd_robot_names
 from ..robots import presets, resolve, unmodelled_defaults, unmodelled_source
 
@@ -107,8 +108,10 @@ def _variants(p) -> dict[str, Scenario]:
 
 def _build() -> dict[str, Scenario]:
     out = {}
-    for name in presets:
-        out.update(_variants(presets[name]))
+    with warnings.catch_warnings():  # the registry loads every preset: what a file says is for the robot one runs
+        warnings.simplefilter("ignore", ModelWarning)
+        for name in presets:
+            out.update(_variants(presets[name]))
     out["two_link/paper"] = Scenario(name="two_link/paper", preset="two_link", mass_spread=0.0, com_spread=0.0,
                                      mass_scale=2.0, length_scale=1.2, torque_limits=False)
     return out

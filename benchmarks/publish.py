@@ -10,6 +10,7 @@ Run by hand, from the repository root:
     python benchmarks/campaign_unmodelled.py --samples 2 --duration 1 --write docs/results/unmodelled.json
     python benchmarks/bench_live.py --write docs/results/live.json               # 6 live runs of 30 s (~5 min)
     python benchmarks/live_faults.py --write docs/results/live_faults.json      # the fault injections (~1 min)
+    python benchmarks/bench_live.py --write docs/results/live_loaded.json       # the same, with other work running
     python benchmarks/publish.py --render          # rewrite every block from the files
     python benchmarks/publish.py --check           # exit 1 if a block differs from its rendering
 
@@ -574,6 +575,19 @@ def live_table() -> str:
                        f"sleep loop with no controller, sockets or simulation {floors}."),
               "", source("live")]
     return "\n".join(lines) + "\n"
+
+
+@block
+def live_loaded() -> str:
+    """The same benchmark run while other work (a test suite, Ray workers) shared the two cores."""
+    d = _results.load("live_loaded")
+    rows, pv = d["data"]["rows"], d["provenance"]
+    done = [r for r in rows if r["completed"]]
+    stops = "; ".join(f"{r['controller']} at {r['rate']} Hz: {r['stop'].split(': ', 1)[-1]}"
+                      for r in rows if not r["completed"])
+    return wrap(f"The same benchmark while other work shared the two cores (load average "
+                f"{pv['load_average'][0]:g} at its start): {len(done)} of {len(rows)} runs completed; "
+                f"the others were stopped ({stops}).") + "\n\n" + source("live_loaded") + "\n"
 
 
 @block

@@ -4,8 +4,8 @@
     python benchmarks/arms_tried.py URDF [URDF ...] [--robots talos_arm,...] [--duration 3]
                                     [--write docs/results/arms_tried.json]
 
-Per arm: the first try with no flags; where that is refused, the one flag its refusal names (e.g. ``--fix-inertia``
-or ``--lock ...``), tried once; the worst-joint L2 of CTC and of the hybrid controller on the default perturbed
+Per arm: the first try with no flags; where that is refused, the flags its refusal names (e.g. ``--fix-inertia``,
+or ``--floating-base fix`` and ``--lock ...`` in one line), tried once; the worst-joint L2 of CTC and of the hybrid controller on the default perturbed
 arm (``run``'s summary.json); and `hybridctl check`'s verdict (Pinocchio against MuJoCo), with the flag if one was
 needed. ``--robots`` adds example-robot-data names. The URDFs are the user's: no file of theirs is copied here.
 """
@@ -57,9 +57,9 @@ def one(source: list[str], label: str, duration: float) -> dict:
     flags: list[str] = []
     ctc = _run(source, "ctc", duration, flags)
     if ctc["rc"] != 0:
-        m = FLAG.search(ctc.get("message", ""))
-        if m:
-            flags = m.group(1).split(" ", 1)
+        named = FLAG.findall(ctc.get("message", ""))  # every flag the refusal names (one line may name two)
+        if named:
+            flags = [part for flag in named for part in flag.split(" ", 1)]
             ctc = {**_run(source, "ctc", duration, flags), "refused_first": ctc["message"]}
     hybrid = _run(source, "hybrid", duration, flags) if ctc["rc"] == 0 else None
     rc, out, err = _cli(["check", *source, *flags])
@@ -78,7 +78,8 @@ def table(rows: list[dict]) -> str:
         cl = f"{c['worst_l2']:.3g}" if c["rc"] == 0 else "—"
         hl = f"{h['worst_l2']:.3g}" if h and h["rc"] == 0 else ("—" if not h else f"failed: {h.get('message')}")
         ratio = f"{c['worst_l2'] / h['worst_l2']:.3g}" if c["rc"] == 0 and h and h["rc"] == 0 else "—"
-        chk = "passed" if r["check"]["rc"] == 0 else f"failed: {r['check']['line']}"
+        chk = ("passed" if r["check"]["rc"] == 0 else f"refused: {r['check']['line']}" if r["check"]["rc"] == 2
+               else f"failed: {r['check']['line']}")
         out.append(f"| {r['arm']} | {c.get('n', '—')} | {first} | {cl} | {hl} | {ratio} | {chk} |")
     return "\n".join(out)
 

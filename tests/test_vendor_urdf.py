@@ -86,6 +86,25 @@ def test_zero_mass_link_with_inertia_passes_the_cross_check(write):
     assert report.ok, report.table()
 
 
+def test_a_link_welded_to_the_base_with_an_unphysical_tiny_inertia_is_checked_by_both_engines(write):
+    """What hybridctl accepts MuJoCo accepts (defect 6): tiago's antennas, fixed to its base, carry a 1e-8 kg·m²
+    tensor that is not positive definite (its products of inertia exceed its moments). Pinocchio merges it into
+    the world, where it plays no part; MuJoCo refused the whole arm ('inertia must have positive eigenvalues'),
+    so `hybridctl check` failed a correct arm, and with a wrong hint (the link does not move)."""
+    pytest.importorskip("mujoco")
+    from hybridctl.studies.check import cross_check
+
+    antenna = ('<joint name="antenna_joint" type="fixed"><parent link="base"/><child link="antenna"/>'
+               '<origin xyz="-0.2 0.1 0.2"/></joint><link name="antenna"><inertial><mass value="0.000001"/>'
+               '<inertia ixx="2.371e-08" ixy="6.119e-08" ixz="1.179e-08" iyy="2.833e-08" iyz="7.74e-09" '
+               'izz="3.849e-08"/></inertial></link>\n</robot>')
+    text = _arm(flange=_inertial("0.1", "0.0001", "0 0 0")).replace("</robot>", antenna)
+    robot = hc.load_model(write(text), load_geometry=False)
+    hc.MujocoPlant(robot)  # loads
+    report = cross_check(robot, samples=3, T=0.1)
+    assert report.ok, report.table()
+
+
 def test_a_physical_flange_loads_without_warning(write):
     with warnings.catch_warnings():
         warnings.simplefilter("error")

@@ -108,11 +108,64 @@ def urdf_for_mujoco(robot) -> str:
         for el in root.findall(tag):
             root.remove(el)
     locked = _locked_values(robot)
+    static = _static_links(root, set(locked))
+    for link in root.iter("link"):
+        inertial = link.find("inertial")
+        if link.get("name") in static and inertial is not None:  # welded to the world: no part in the dynamics
+            link.remove(inertial)
+        else:  # what hybridctl loads as a point mass, MuJoCo gets as one (not its round-off)
+            _point_mass_as_zero(inertial)
     for joint in root.iter("joint"):
         name = joint.get("name")
         if name in locked:
             _joint_offset(joint, locked[name])
     return ET.tostring(root, encoding="unicode")
+
+
+def _static_links(root, locked: set) -> set:
+    """The links welded to the root link: every joint between them and the root is fixed (or locked). Their
+    inertia plays no part in the dynamics of a fixed-base arm; MuJoCo would still check it (tiago's antennas, fixed
+    to its base, carry a tensor that is not positive definite, which Pinocchio merges into the world)."""
+    children = {}
+    child_links = set()
+    for joint in root.iter("joint"):
+        parent, child = joint.find("parent"), joint.find("child")
+        if parent is None or child is None:
+            continue
+        children.setdefault(parent.get("link"), []).append((joint.get("type"), joint.get("name"), child.get("link")))
+        child_links.add(child.get("link"))
+    roots = [link.get("name") for link in root.iter("link") if link.get("name") not in child_links]
+    static, todo = set(roots[:1]), list(roots[:1])
+    while todo:
+        for kind, name, child in children.get(todo.pop(), []):
+            if (kind == "fixed" or name in locked) and child not in static:
+                static.add(child)
+                todo.append(child)
+    return static
+
+
+def _point_mass_as_zero(inertial) -> None:
+    """An ``<inertial>`` whose principal moments are all below :func:`hybridctl.models.inertia_floor` of its mass
+    (an export's round-off, which :func:`~hybridctl.models.load_model` takes as a point mass) written with a zero
+    inertia: MuJoCo refuses such a tensor when it is not positive definite (tiago's antennas: 1e-8 kg·m² with
+    products of inertia larger than the moments), and raises a zero one to ``boundinertia``."""
+    from ..models import inertia_floor
+
+    el = None if inertial is None else inertial.find("inertia")
+    mass_el = None if inertial is None else inertial.find("mass")
+    if el is None or mass_el is None:
+        return
+    try:
+        mass = float(mass_el.get("value", "0"))
+        v = {k: float(el.get(k, "0")) for k in ("ixx", "ixy", "ixz", "iyy", "iyz", "izz")}
+    except ValueError:
+        return
+    tensor = np.array([[v["ixx"], v["ixy"], v["ixz"]], [v["ixy"], v["iyy"], v["iyz"]], [v["ixz"], v["iyz"], v["izz"]]])
+    if not np.all(np.isfinite(tensor)) or np.abs(tensor).max() == 0.0:
+        return
+    if np.abs(np.linalg.eigvalsh(tensor)).max() <= inertia_floor(mass):
+        for k in v:
+            el.set(k, "0")
 
 
 def _flat(exc) -> str:

@@ -5,9 +5,10 @@
                                     [--write docs/results/arms_tried.json]
 
 Per arm: the first try with no flags; where that is refused, the flags its refusal names (e.g. ``--fix-inertia``,
-or ``--floating-base fix`` and ``--lock ...`` in one line), tried once; the worst-joint L2 of CTC and of the hybrid controller on the default perturbed
-arm (``run``'s summary.json); and `hybridctl check`'s verdict (Pinocchio against MuJoCo), with the flag if one was
-needed. ``--robots`` adds example-robot-data names. The URDFs are the user's: no file of theirs is copied here.
+or ``--floating-base fix`` and ``--lock ...`` in one line), tried once; the worst-joint L2 of CTC and of the hybrid
+controller on the default perturbed arm (``run``'s summary.json); and `hybridctl check`'s verdict (Pinocchio
+against MuJoCo), with the flag if one was needed. ``--robots`` adds example-robot-data names. The URDFs are the
+user's: no file of theirs is copied here.
 """
 
 from __future__ import annotations

@@ -1,7 +1,7 @@
 """The live loop against the virtual robot, beside the offline simulation of the same plant and reference.
 
     python benchmarks/bench_live.py [--robot panda] [--plant mujoco] [--duration 30] [--rates 1000,500]
-                                    [--controllers hybrid,ctc,smc] [--write docs/results/live.json]
+                                    [--controllers hybrid,ctc,smc] [--load K] [--write docs/results/live.json]
 
 For each rate and controller: `hybridctl serve-robot` (the preset's default perturbed arm, seed 0, on the given
 plant, no measurement delay or noise) in its own process, :func:`hybridctl.live.run_live` driving it for
@@ -13,8 +13,10 @@ in to torque out) p50 / p99 / p99.9 / max, of it the controller's update (p99.9)
 it stepped after a stall of its own, and the worst-joint L2 live and offline with their ratio. Before each rate's
 runs, the machine's own floor: a bare SCHED_FIFO sleep loop at that rate for the same duration (no controller, no
 sockets, no simulation), its wake-up lateness and the periods over 1 and 3 ms. A run the robot or the safety layer
-stopped is a row with its reason. ``--write`` keeps it all (and the provenance) for ``benchmarks/publish.py``,
-which renders the table of examples/README.md from it.
+stopped is a row with its reason. ``--load K`` runs the same while K other processes share the cores: each
+simulates the Panda offline (the hybrid controller, 1 s at a time, over and over) at normal priority, as a sweep's
+workers would; ``--write docs/results/live_loaded.json`` keeps that run apart. ``--write`` keeps it all (and the
+provenance) for ``benchmarks/publish.py``, which renders the tables of examples/README.md from it.
 """
 
 from __future__ import annotations
@@ -66,6 +68,22 @@ print(json.dumps({"sched_fifo": fifo, "p50": float(np.percentile(late, 50)), "p9
                   "p99.9": float(np.percentile(late, 99.9)), "max": float(late.max()),
                   "over_1ms": int((late > 1e-3).sum()), "over_3ms": int((late > 3e-3).sum()), "periods": n}))
 """
+
+
+_LOAD = """
+import warnings
+warnings.simplefilter("ignore")
+import hybridctl as hc
+exp = hc.Experiment.from_preset(hc.presets["panda"], 0, T=1.0)
+while True:
+    exp.run(exp.controller("hybrid"), progress=False)
+"""
+
+
+def start_load(k: int) -> list:
+    """K processes of offline simulation, as a sweep's workers would load the machine."""
+    return [subprocess.Popen([sys.executable, "-c", _LOAD], cwd=ROOT, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.DEVNULL) for _ in range(k)]
 
 
 def machine_floor(rate: int, duration: float) -> dict:
@@ -136,13 +154,34 @@ def main() -> int:
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--rates", default="1000,500")
     ap.add_argument("--controllers", default="hybrid,ctc,smc")
+    ap.add_argument("--load", type=int, default=0, metavar="K",
+                    help="K processes of offline simulation share the cores during the runs")
     ap.add_argument("--write", default=None, metavar="JSON", help="keep the rows for benchmarks/publish.py")
     args = ap.parse_args()
+    if args.load < 0:
+        ap.error(f"--load takes a number of processes >= 0, not {args.load}")
     warnings.simplefilter("ignore")
     prov = _results.provenance(_results.command_line())
     preset = hc.presets[args.robot]
     print(HEADER)
     rows, floors = [], []
+    load = start_load(args.load)
+    try:
+        _runs(args, preset, rows, floors)
+    finally:
+        for p in load:
+            p.kill()
+            p.wait()
+    if args.write:
+        name = Path(args.write).stem
+        _results.write(args.write, name, {"robot": args.robot, "plant": args.plant, "duration": args.duration,
+                                          "load": {"processes": args.load, "each": "offline Panda simulations, "
+                                                   "the hybrid controller, 1 s at a time"},
+                                          "rows": rows, "machine_floor": floors}, prov)
+    return 0
+
+
+def _runs(args, preset, rows: list, floors: list) -> None:
     for rate in (int(r) for r in args.rates.split(",")):
         floors.append(machine_floor(rate, args.duration))
         f = floors[-1]
@@ -152,10 +191,6 @@ def main() -> int:
         for name in (c for c in args.controllers.split(",") if c):
             rows.append(one(preset, name, rate, args.duration, args.plant))
             print(row(rows[-1]), flush=True)
-    if args.write:
-        _results.write(args.write, "live", {"robot": args.robot, "plant": args.plant, "duration": args.duration,
-                                            "rows": rows, "machine_floor": floors}, prov)
-    return 0
 
 
 if __name__ == "__main__":

@@ -1,7 +1,8 @@
 """Results files of the documents' measured numbers: ``docs/results/NAME.json``, each written by a script.
 
 A file holds ``{"name", "provenance", "data"}``. ``provenance`` says how to get the numbers again and where they
-came from: the command, the git commit (and the tracked files changed since, if any), the UTC date, the Python,
+came from: the command, the git commit (and the tracked files changed since, if any; other results files are
+outputs, not the code that measured, and do not count), the UTC date, the Python,
 Pinocchio and hybridctl versions, the machine's cores and load average. Timings are only comparable within one
 file: they depend on the machine and its load at that date.
 """
@@ -23,7 +24,7 @@ RESULTS = ROOT / "docs" / "results"
 def _git(*args: str) -> str:
     try:
         return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True,
-                              check=True).stdout.strip()
+                              check=True).stdout.rstrip()  # not lstrip: a status line starts with a space
     except (OSError, subprocess.CalledProcessError):
         return "unknown"
 
@@ -34,8 +35,10 @@ def provenance(command: str) -> dict:
 
     import hybridctl
 
-    status = _git("status", "--porcelain", "--untracked-files=no")
-    changed = sorted(line[3:] for line in status.splitlines()) if status != "unknown" else None
+    status = _git("status", "--porcelain", "-z", "--untracked-files=no")  # -z: no quoting, nothing stripped
+    changed = None if status == "unknown" else sorted(
+        path for path in (entry[3:] for entry in status.split("\0") if len(entry) > 3)
+        if not path.startswith("docs/results/"))
     return {
         "command": command,
         "commit": _git("rev-parse", "HEAD"),

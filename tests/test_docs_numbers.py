@@ -153,3 +153,26 @@ def test_the_check_can_fail():
     assert measured_numbers("It cuts the error 14× here, at ×0.67 and 3·10⁵ N·m/s, or 7.6e-5 rad.\n")
     assert measured_numbers("Within 0.2 % of it, in 0.8 s.\n")
     assert not measured_numbers("A 1 ms period, T = 10 s, masses ±20 %, 3 × 20 trials, to 1e-9, (17) and §2.7.\n")
+
+
+def test_provenance_names_changed_files_whole(tmp_path, monkeypatch):
+    """A real repository with a changed tracked file: its path comes whole (the old status parse, stripped, lost
+    the first path's first letter), and a changed results file is an output, not a change to the code."""
+    import subprocess
+
+    def git(*args):
+        subprocess.run(["git", "-C", str(tmp_path), *args], check=True, capture_output=True)
+
+    git("init", "-q")
+    (tmp_path / "docs" / "results").mkdir(parents=True)
+    (tmp_path / "bench.py").write_text("a\n")
+    (tmp_path / "docs" / "results" / "x.json").write_text("{}\n")
+    git("add", ".")
+    git("-c", "user.name=t", "-c", "user.email=t@t", "commit", "-qm", "x")
+    (tmp_path / "bench.py").write_text("b\n")
+    (tmp_path / "docs" / "results" / "x.json").write_text("{ }\n")
+    monkeypatch.setattr(publish._results, "ROOT", tmp_path)
+    prov = publish._results.provenance("python bench.py")
+    assert prov["changed_files"] == ["bench.py"] and prov["uncommitted_changes"] is True
+    (tmp_path / "bench.py").write_text("a\n")
+    assert publish._results.provenance("python bench.py")["uncommitted_changes"] is False

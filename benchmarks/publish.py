@@ -10,7 +10,7 @@ Run by hand, from the repository root:
     python benchmarks/campaign_unmodelled.py --samples 2 --duration 1 --write docs/results/unmodelled.json
     python benchmarks/bench_live.py --write docs/results/live.json               # 6 live runs of 30 s (~5 min)
     python benchmarks/live_faults.py --write docs/results/live_faults.json      # the fault injections (~1 min)
-    python benchmarks/bench_live.py --write docs/results/live_loaded.json       # the same, with other work running
+    python benchmarks/bench_live.py --load 2 --write docs/results/live_loaded.json  # the same, 2 busy processes beside
     python benchmarks/publish.py --render          # rewrite every block from the files
     python benchmarks/publish.py --check           # exit 1 if a block differs from its rendering
 
@@ -536,15 +536,9 @@ def _ms(x: float) -> str:
     return f"{1e3 * x:.3f}"
 
 
-@block
-def live_table() -> str:
-    d = _results.load("live")["data"]
-    lines = [wrap(f"{d['robot'].capitalize()}, {d['plant']} plant, {d['duration']:g} s per run. Compute: state in to "
-                  "torque out, of it the controller's update and the loop's own overhead (compute less the update), "
-                  "per period; missed: periods without a command on time (late, or a state read too late to answer); "
-                  "robot: the late commands the virtual robot counted, and the periods it stepped after a stall of "
-                  "its own."), "",
-             "| rate [Hz] | controller | compute p50 / p99 / p99.9 / max [ms] | update p99.9 [ms] | loop overhead "
+def _live_rows(d: dict) -> list:
+    """The live benchmark's table, a row per rate and controller."""
+    lines = ["| rate [Hz] | controller | compute p50 / p99 / p99.9 / max [ms] | update p99.9 [ms] | loop overhead "
              "p50 / p99.9 [ms] | missed | robot: late / stalled | worst-joint L2 live / offline [rad] | live ÷ "
              "offline | run |", "|---|---|---|---|---|---|---|---|---|---|"]
     for r in d["rows"]:
@@ -555,20 +549,46 @@ def live_table() -> str:
                      f" | {_ms(t['controller']['p99.9'])} | {_ms(t['overhead']['p50'])} / {_ms(t['overhead']['p99.9'])}"
                      f" | {t['missed']} ({100 * t['missed_fraction']:.2f} %) | {rob['late']} / {rob['stalled']} | "
                      f"{g(live, 3)} / {g(off, 3)} | {live / off:.2f} | "
-                     f"{'completed' if r['completed'] else 'stopped: ' + r['stop']} |")
-    met = []
-    for r in (r for r in d["rows"] if r["rate"] == 1000):
-        t = r["timing"]
-        ok = (r["completed"] and t["compute"]["p99.9"] <= LIVE_TARGETS["compute_p999"]
-              and t["missed_fraction"] <= LIVE_TARGETS["missed"]
-              and max(r["l2_live"]) <= LIVE_TARGETS["ratio"] * max(r["l2_offline"]))
-        met.append(f"{r['controller']} {'meets' if ok else 'misses'}")
+                     f"{'completed' if r['completed'] else 'stopped after ' + _stopped_at(r)} |")
+    return lines
+
+
+def _stopped_at(r: dict) -> str:
+    """Where and why a live run was stopped, in the record's words."""
+    m = re.match(r"the live run stopped after (\d+) of (\d+) periods: (.*)", r["stop"] or "")
+    return f"{int(m[1]) / r['rate']:.1f} s: {m[3]}" if m else r["stop"]
+
+
+def _live_verdicts(d: dict) -> str:
+    """Each rate's runs against issue 26's targets."""
+    out = []
+    for rate in dict.fromkeys(r["rate"] for r in d["rows"]):
+        met, missed = [], []
+        for r in (r for r in d["rows"] if r["rate"] == rate):
+            t = r["timing"]
+            ok = (r["completed"] and t["compute"]["p99.9"] <= LIVE_TARGETS["compute_p999"]
+                  and t["missed_fraction"] <= LIVE_TARGETS["missed"]
+                  and max(r["l2_live"]) <= LIVE_TARGETS["ratio"] * max(r["l2_offline"]))
+            (met if ok else missed).append(r["controller"])
+        part = f"at {rate} Hz, {' and '.join(met) or 'none'} {'meet' if len(met) != 1 else 'meets'} them"
+        out.append(part + (f" ({' and '.join(missed)} not)" if missed else ""))
+    return "; ".join(out)
+
+
+@block
+def live_table() -> str:
+    d = _results.load("live")["data"]
+    lines = [wrap(f"{d['robot'].capitalize()}, {d['plant']} plant, {d['duration']:g} s per run. Compute: state in to "
+                  "torque out, of it the controller's update and the loop's own overhead (compute less the update), "
+                  "per period; missed: periods without a command on time (late, or a state read too late to answer); "
+                  "robot: the late commands the virtual robot counted, and the periods it stepped after a stall of "
+                  "its own."), ""] + _live_rows(d)
     rt = d["rows"][0]["realtime"]
     floors = "; ".join(f"at {f['rate']} Hz, woke up {_ms(f['p99.9'])} ms late at p99.9 and {_ms(f['max'])} ms at "
                        f"most, {f['over_1ms']} of {f['periods']} periods over 1 ms and {f['over_3ms']} over 3 ms"
                        for f in d.get("machine_floor", []))
-    lines += ["", wrap(f"At 1 kHz, against the targets (compute p99.9 ≤ 0.5 ms, missed ≤ 0.1 %, worst-joint L2 "
-                       f"within 1.5× of the offline run): {', '.join(met)} them in this run. Granted to the loop: "
+    lines += ["", wrap(f"Against the targets (compute p99.9 ≤ 0.5 ms, missed ≤ 0.1 %, worst-joint L2 within 1.5× of "
+                       f"the offline run), in this run: {_live_verdicts(d)}. Granted to the loop: "
                        f"SCHED_FIFO priority {rt['sched_fifo']}, CPU pinning {rt['cpu'] or 'not asked for'}, "
                        f"garbage collector {rt['gc']}. "
                        f"The machine's own floor, measured before each rate's runs for as long: a bare SCHED_FIFO "
@@ -579,15 +599,19 @@ def live_table() -> str:
 
 @block
 def live_loaded() -> str:
-    """The same benchmark run while other work (a test suite, Ray workers) shared the two cores."""
+    """The same benchmark run while other processes shared the two cores (``bench_live.py --load K``)."""
     d = _results.load("live_loaded")
-    rows, pv = d["data"]["rows"], d["provenance"]
-    done = [r for r in rows if r["completed"]]
-    stops = "; ".join(f"{r['controller']} at {r['rate']} Hz: {r['stop'].split(': ', 1)[-1]}"
-                      for r in rows if not r["completed"])
-    return wrap(f"The same benchmark while other work shared the two cores (load average "
-                f"{pv['load_average'][0]:g} at its start): {len(done)} of {len(rows)} runs completed; "
-                f"the others were stopped ({stops}).") + "\n\n" + source("live_loaded") + "\n"
+    data = d["data"]
+    load = data["load"]
+    done = sum(r["completed"] for r in data["rows"])
+    floors = "; ".join(f"at {f['rate']} Hz the bare sleep loop woke up {_ms(f['p99.9'])} ms late at p99.9 and "
+                       f"{_ms(f['max'])} ms at most, {f['over_1ms']} of {f['periods']} periods over 1 ms"
+                       for f in data.get("machine_floor", []))
+    lines = [wrap(f"The same benchmark while {load['processes']} other processes shared the two cores (each: "
+                  f"{load['each']}, at normal priority, while the loop and the robot ran at SCHED_FIFO priority): "
+                  f"{done} of {len(data['rows'])} runs completed. Against the targets: {_live_verdicts(data)}. "
+                  f"Under this load {floors}."), ""] + _live_rows(data)
+    return "\n".join(lines) + "\n\n" + source("live_loaded") + "\n"
 
 
 @block

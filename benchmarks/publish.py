@@ -11,6 +11,7 @@ Run by hand, from the repository root:
     python benchmarks/bench_live.py --write docs/results/live.json               # 6 live runs of 30 s (~5 min)
     python benchmarks/live_faults.py --write docs/results/live_faults.json      # the fault injections (~1 min)
     python benchmarks/bench_live.py --load 2 --write docs/results/live_loaded.json  # the same, 2 busy processes beside
+    python benchmarks/arms_tried.py VENDOR/*.urdf --robots ... --write docs/results/arms_tried.json  # vendor arms
     python benchmarks/publish.py --render          # rewrite every block from the files
     python benchmarks/publish.py --check           # exit 1 if a block differs from its rendering
 
@@ -525,6 +526,44 @@ def unmodelled_findings() -> str:
     ]
     return "\n".join(wrap(x).replace("\n", "\n  ") for x in lines) + "\n"
 
+
+
+# --- examples/README.md: arms the tests never saw ----------------------------------------------------------------
+
+@block
+def arms_tried() -> str:
+    """A new user's first try on vendor URDFs and example-robot-data arms (``benchmarks/arms_tried.py``)."""
+    d = _results.load("arms_tried")
+    rows, pv = d["data"]["rows"], d["provenance"]
+    lines = ["| arm | source | n | first try | CTC worst-joint L2 [rad] | hybrid worst-joint L2 [rad] | CTC ÷ hybrid "
+             "| check |", "|---|---|---|---|---|---|---|---|"]
+    ran = []
+    for r in rows:
+        c, h = r["ctc"], r["hybrid"]
+        src = "URDF" if r["source"][0] == "--urdf" else "example-robot-data"
+        if c["rc"] != 0:
+            why = c["message"].split("error: ", 1)[-1]
+            why = re.sub(r"'[^']*\.urdf' ", "", why).split(":")[0]
+            lines.append(f"| {r['arm']} | {src} | — | refused: {why} | — | — | — | refused alike |")
+            continue
+        first = "yes" if not r["flags"] else "with `" + " ".join(r["flags"]) + "`"
+        ratio = c["worst_l2"] / h["worst_l2"]
+        ran.append(ratio)
+        check = "passed" if r["check"]["rc"] == 0 else "failed: " + r["check"]["line"]
+        lines.append(f"| {r['arm']} | {src} | {c['n']} | {first} | {g(c['worst_l2'], 3)} | {g(h['worst_l2'], 3)} "
+                     f"| {ratio:.0f}× | {check} |")
+    refused = len(rows) - len(ran)
+    checked = sum(r["check"]["rc"] == 0 for r in rows)
+    urdfs = sum(r["source"][0] == "--urdf" for r in rows)
+    summary = wrap(f"{len(rows)} arms ({urdfs} vendor URDFs, {len(rows) - urdfs} example-robot-data robots that are "
+                   f"not presets), {d['data']['duration']:g} s of the default reference on the default perturbed arm, "
+                   f"as typed at a shell: {len(ran)} ran, the hybrid's worst joint {min(ran):.0f}–{max(ran):.0f}× "
+                   f"below CTC's; `hybridctl check` passed {checked}; {refused} files were refused in one line because "
+                   f"they carry no inertial data. The whole took {sum(r['wall'] for r in rows) / 60:.0f} min.")
+    cmd = re.sub(r"(\S*/[\w-]+\.urdf )+", "VENDOR/*.urdf ", pv["command"] + " ", count=1).strip()
+    prov = wrap(f"Measured: `docs/results/arms_tried.json` (`{cmd}`, commit {pv['commit'][:7]}, {pv['date'][:10]}, "
+                f"{pv['cores']} cores, Python {pv['python']}, Pinocchio {pv['pinocchio']}).")
+    return summary + "\n\n" + "\n".join(lines) + "\n\n" + prov + "\n"
 
 
 # --- examples/README.md: the live loop against the virtual robot ---------------------------------------------------

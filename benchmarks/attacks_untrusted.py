@@ -8,8 +8,10 @@ Per attack: the exit code, the wall time, the last line the command printed (std
 Python traceback was printed; a command still running after ``--timeout`` seconds is killed (its process group)
 and recorded as timed out. Each command's peak memory is its own ``ru_maxrss`` (``os.wait4`` on that child alone),
 shown where memory is the attack (the decompression bomb, /dev/zero, 100 000 brackets, 300 000 links). The
-"before" column quotes the issue's words for the old outcome. Inputs: a two_link run.npz (``hybridctl run
---duration 0.2``) and certificate (``hybridctl certify --out``) made first, then mutated; every run is short.
+"before" column quotes the issue's words for the old outcome (where item 9 gives one phrase for several, the
+words the tests' docstrings quote for each); rows 0a-0c are controls (valid inputs, and the mesh detector of
+item 8 on a mesh that is embedded). Inputs: a two_link run.npz (``hybridctl run --duration 0.2``) and
+certificate (``hybridctl certify --out``) made first, then mutated; every run is short (a few minutes in all).
 """
 
 from __future__ import annotations
@@ -82,7 +84,8 @@ def _outcome(r: dict, note: str = "") -> dict:
     """The row's fields of a command's result (the full stdout/stderr are not kept: some are megabytes)."""
     return {"rc": r["rc"], "wall": round(r["wall"], 2), "timed_out": r["timed_out"],
             "last": _last(r["stderr"]) or _last(r["stdout"]), "traceback": TRACEBACK in r["stdout"] + r["stderr"],
-            "peak_rss_mib": round(r["peak_rss_mib"], 1), "note": note}
+            "peak_rss_mib": round(r["peak_rss_mib"], 1), "note": note,
+            "warnings": sum(": warning:" in x for x in (r["stdout"] + r["stderr"]).splitlines())}
 
 
 # -- inputs -------------------------------------------------------------------------------------------------------
@@ -271,7 +274,8 @@ def _descendants(pid: int) -> list[int]:
     parent = {p: _ppid(p) for p in (int(x) for x in os.listdir("/proc") if x.isdigit())}
     found, stack = [], [pid]
     while stack:
-        kids = [p for p, pp in parent.items() if pp == stack.pop()]
+        cur = stack.pop()
+        kids = [p for p, pp in parent.items() if pp == cur]
         found += kids
         stack += kids
     return found
@@ -290,14 +294,18 @@ def _orphan_trial(out: Path, wait: float) -> dict:
                           "--duration", "3", "--workers", "2", "--out", str(out)], stdin=subprocess.DEVNULL,
                          stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True)
     kids: list[int] = []
-    deadline = time.monotonic() + 90
-    while time.monotonic() < deadline and p.poll() is None and not (
-            (out / "samples.jsonl").exists() and len(kids := _descendants(p.pid)) >= 2):
-        time.sleep(0.2)
-    if p.poll() is None:
-        kids = _descendants(p.pid)
-        os.kill(p.pid, signal.SIGKILL)
-    p.wait()
+    try:
+        deadline = time.monotonic() + 90
+        while time.monotonic() < deadline and p.poll() is None and not (
+                (out / "samples.jsonl").exists() and len(kids := _descendants(p.pid)) >= 2):
+            time.sleep(0.2)
+        if p.poll() is None:
+            time.sleep(0.5)  # the workers under way
+            kids = _descendants(p.pid)
+    finally:
+        if p.poll() is None:
+            os.kill(p.pid, signal.SIGKILL)
+        p.wait()
     t0 = time.monotonic()
     while time.monotonic() - t0 < wait and any(_alive(k) for k in kids):
         time.sleep(0.05)
@@ -343,38 +351,44 @@ MARKER = b"hybridctl-attack-marker-6d1f0c"
 
 
 def _embedded(html: Path, secret: bytes) -> str:
-    """Whether ``secret`` is in the page, raw or in its decoded meshcat commands (the mesh files' bytes)."""
+    """Whether ``secret`` is in the page, raw or in its decoded meshcat commands (the mesh files' bytes), and how
+    many mesh-file geometries the page holds (0: primitives or a stick figure only)."""
     if not html.is_file():
         return "no HTML written"
     text = html.read_text(encoding="utf-8", errors="replace")
-    start = text.find("var commands = ")
-    blobs = []
-    if start >= 0:
-        import base64
+    start = text.find("var commands = ") + len("var commands = ")
+    import base64
 
-        start += len("var commands = ")
-        blobs = [base64.b64decode(c) for c in json.loads(text[start:text.find(";\n", start)])]
+    blobs = [base64.b64decode(c) for c in json.loads(text[start:text.find(";\n", start)])]
     found = secret in text.encode() or any(secret in b for b in blobs)
-    return f"the file's bytes {'ARE' if found else 'are not'} in the page"
+    from hybridctl.viz.scene import decode_static_html
+
+    meshes = sum(1 for c in decode_static_html(text) if isinstance(c, dict) and isinstance(c.get("object"), dict)
+                 for g in c["object"].get("geometries", []) if g.get("type") == "_meshfile")
+    return f"the file's bytes {'ARE' if found else 'are not'} in the page; mesh-file geometries in it: {meshes}"
 
 
 def _mesh(target):
     def attack(d: Path, base: dict) -> dict:
         urdf = d / "robot" / "urdf" / "r.urdf"
         (d / "robot" / "meshes").mkdir(parents=True)
-        if target == "marker":
-            path = _write(d / "secret" / "private.stl", b"solid " + MARKER + b"\n facet normal 0 0 1\n  outer loop\n"
-                          b"   vertex 0 0 0\n   vertex 0.1 0 0\n   vertex 0 0.1 0\n  endloop\n endfacet\nendsolid "
-                          + MARKER + b"\n")
-        else:
-            path = Path(target)
-        _write(urdf, TWO_LINK.replace(SPHERE, f'<geometry><mesh filename="{path}"/></geometry>', 1))
+        mesh = path = Path(target)
+        if target in ("marker", "symlink", "inside"):
+            stl = (b"solid " + MARKER + b"\n facet normal 0 0 1\n  outer loop\n   vertex 0 0 0\n   vertex 0.1 0 0\n"
+                   b"   vertex 0 0.1 0\n  endloop\n endfacet\nendsolid " + MARKER + b"\n")
+            path = _write(d / ("robot/meshes" if target == "inside" else "secret") / "private.stl", stl)
+            mesh = Path("../meshes/private.stl") if target == "inside" else path  # inside: as vendors write it
+        if target == "symlink":  # a mesh inside the package that is a link to the file outside
+            mesh = d / "robot" / "meshes" / "link1.stl"
+            mesh.symlink_to(path)
+        _write(urdf, TWO_LINK.replace(SPHERE, f'<geometry><mesh filename="{mesh}"/></geometry>', 1))
         run = _cli(["run", "--urdf", urdf, "--controller", "ctc", "--duration", "0.05", "--out", d / "o"])
         if run["rc"] != 0 or not (d / "o" / "run.npz").is_file():
             return _outcome(run, "the run from the URDF failed: nothing to replay")
         out = _replay(d, d / "o" / "run.npz")
         secret = path.read_bytes()
-        out["note"] = f"{path} ({len(secret)} bytes): " + _embedded(d / "v.html", secret)
+        out["note"] = (f"{path} ({len(secret)} bytes): " + _embedded(d / "v.html", secret)
+                       + f"; warning lines printed: {out['warnings']}")
         return out
     return attack
 
@@ -438,16 +452,19 @@ def _long_urdf(d: Path, base: dict) -> dict:
 B_COVERED = 'exit 0, every sample reported "covered"'
 B_RECORDS = "one error record per run"
 B_TB = "a Python traceback"
+B_INF = 'crash after all runs in plot_certificate, campaign "incomplete"'
 ATTACKS = [  # (id, attack, before: the issue's words, the function (tmp folder, base inputs) -> outcome)
     ("0a", "control: `sweep --certificate` of the valid certificate", "(control)", _valid_cert),
     ("0b", "control: `replay --html` of the valid run.npz", "(control)", _valid_replay),
+    ("0c", "control: `replay --html`, the marker STL inside the package (`../meshes/`; the detector of 8)", "(control)",
+     _mesh("inside")),
     ("1a", "`sweep --certificate`: P scaled by 1e-6", B_COVERED, _cert_case(_scale_P)),
     ("1b", "`sweep --certificate`: rho = 1e6", "same (" + B_COVERED + ")", _cert_case(_set("rho", 1e6))),
     ("1c", "`sweep --certificate`: rho = -1", "same (" + B_COVERED + ")", _cert_case(_set("rho", -1.0))),
-    ("1d", 'rho = +inf as the format writes it (`{"float": "inf"}`)', 'crash after all runs in plot_certificate, '
-     'campaign "incomplete"', _cert_case(_set("rho", {"float": "inf"}))),
-    ("1e", "rho = +inf as the bare JSON token `Infinity`", 'crash after all runs in plot_certificate, campaign '
-     '"incomplete"', _cert_case(_rho_infinity_token)),
+    ("1d", '`sweep --certificate`: rho = +inf as the format writes it (`{"float": "inf"}`)', B_INF,
+     _cert_case(_set("rho", {"float": "inf"}))),
+    ("1e", "`sweep --certificate`: rho = +inf as the bare JSON token `Infinity`", B_INF,
+     _cert_case(_rho_infinity_token)),
     ("1f", "`sweep --certificate`: P of the wrong shape (3x3)", B_RECORDS, _cert_case(_set("P", np.eye(3).tolist()))),
     ("1g", "`sweep --certificate`: a NaN in P", B_RECORDS, _cert_case(_nan_P)),
     ("1h", "`sweep --certificate`: a bad Kp (-I)", B_RECORDS, _cert_case(_set("Kp", [[-1.0, 0.0], [0.0, -1.0]]))),
@@ -486,16 +503,18 @@ ATTACKS = [  # (id, attack, before: the issue's words, the function (tmp folder,
      _ray("auto", {"RAY_TMPDIR": "{tmp}/raytmp"}, cluster_file="{dead}")),
     ("8a", "`replay --html` of a run whose URDF's mesh is /etc/hostname", "its bytes embedded in the page",
      _mesh("/etc/hostname")),
-    ("8b", "`replay --html`, mesh an ASCII STL outside the package (a marker in it)", "its bytes embedded in the "
-     "page", _mesh("marker")),
+    ("8b", "`replay --html`, mesh an ASCII STL outside the package (a marker in it, absolute path)",
+     "its bytes embedded in the page", _mesh("marker")),
+    ("8c", "`replay --html`, mesh a symlink inside the package to that STL outside", "its bytes embedded in the page",
+     _mesh("symlink")),
     ("9a", "`check --json` into a read-only folder", "a traceback", _check_json("read-only")),
     ("9b", "`check --json` into a missing folder", "a traceback (FileNotFoundError) after the simulations",
      _check_json("missing")),
     ("9c", "`check --json DIR` (the output path a folder)", "a traceback (IsADirectoryError) after the simulations",
      _check_json("folder")),
     ("9d", "`replay --html DIR` (the output path a folder)", "failed after the scene was built", _html_onto_folder),
-    ("9e", "`run --params FIFO`", "wrong messages / blocked", _fifo("run")),
-    ("9f", "`replay FIFO.npz`", "wrong messages / blocked", _fifo("replay")),
+    ("9e", "`run --params FIFO`", "wrong messages", _fifo("run")),
+    ("9f", "`replay FIFO.npz`", "wrong messages", _fifo("replay")),
     ("9g", "`run --viz --viz-speed 0 --no-wait`", "refused only after the viewer had started",
      _run_flags("--viz", "--viz-speed", "0", "--no-wait", timeout=60)),
     ("9h", "`run --perturb length=1e30`", "ran to the end (exit 0, the arm barely moved)",
@@ -549,7 +568,12 @@ def main() -> int:
                 continue
             d = Path(tmp) / f"a{i}"
             d.mkdir()
-            row = {"id": row_id, "attack": attack, "before": before, **fn(d, base)}
+            try:
+                outcome = fn(d, base)
+            except Exception as exc:  # noqa: BLE001 - this script's own failure to craft: said in the row
+                outcome = {"rc": None, "wall": 0.0, "timed_out": False, "traceback": False, "peak_rss_mib": None,
+                           "last": f"NOT RUN: crafting the input failed: {type(exc).__name__}: {exc}", "note": ""}
+            row = {"id": row_id, "attack": attack, "before": before, **outcome}
             for key in ("last", "note"):  # the temporary folder's name says nothing
                 row[key] = row[key].replace(tmp, "$TMP")
             rows.append(row)

@@ -302,18 +302,34 @@ MAX_LINKS = 5000
 frames a few hundred; 300 000 took Pinocchio's parser minutes. Counted by lxml, before Pinocchio sees the file."""
 
 
+def _count_links(path: Path) -> None:
+    """Refuse a URDF with more than :data:`MAX_LINKS` links or joints, counted as a stream (each element dropped
+    once counted), before the file is parsed whole: the tree of a 90 MB file of 300 000 links took 1.4 GB."""
+    from lxml import etree
+
+    counts = {"link": 0, "joint": 0}
+    for _, elem in etree.iterparse(str(path), events=("end",), resolve_entities=False, no_network=True):
+        parent = elem.getparent()
+        if parent is not None and parent.getparent() is None:  # a child of <robot>
+            if elem.tag in counts:
+                counts[elem.tag] += 1
+            elem.clear()
+            while elem.getprevious() is not None:
+                del parent[0]
+    for tag, count in counts.items():
+        if count > MAX_LINKS:
+            raise URDFError(f"{str(path)!r} has {count} <{tag}> elements, more than the {MAX_LINKS} hybridctl reads "
+                            "(a robot arm has tens)")
+
+
 def read_urdf_facts(path: Path) -> _UrdfFacts:
     from lxml import etree
 
     try:
+        _count_links(path)
         root = etree.parse(str(path)).getroot()
     except (etree.XMLSyntaxError, OSError) as exc:
         raise URDFError(f"{str(path)!r} is not a readable XML file: {exc}") from exc
-    for tag in ("link", "joint"):
-        count = sum(1 for _ in root.iterchildren(tag))
-        if count > MAX_LINKS:
-            raise URDFError(f"{str(path)!r} has {count} <{tag}> elements, more than the {MAX_LINKS} hybridctl reads "
-                            "(a robot arm has tens)")
     links = {lk.get("name"): lk.find("inertial") for lk in root.iterfind("link")}
     joints = []
     for j in root.iterfind("joint"):
@@ -556,6 +572,11 @@ def _corrected_urdf(urdf_path: Path, fixes: dict) -> Path:
     from ._io import atomic_write
 
     tree = etree.parse(str(urdf_path))
+    here = urdf_path.resolve().parent
+    for mesh in tree.getroot().iter("mesh"):  # the copy lives elsewhere: a relative mesh path would not resolve
+        name = mesh.get("filename") or ""
+        if name and "://" not in name and not Path(name).is_absolute():
+            mesh.set("filename", str((here / name).resolve()))
     for link in tree.getroot().iterfind("link"):
         if link.get("name") in fixes:
             inertia, value = link.find("inertial").find("inertia"), fixes[link.get("name")]
@@ -567,6 +588,14 @@ def _corrected_urdf(urdf_path: Path, fixes: dict) -> Path:
         path.parent.mkdir(parents=True, exist_ok=True)
         atomic_write(path, data, what="the URDF with corrected inertias")
     return path
+
+
+def source_dirs(urdf_path) -> tuple[str, ...]:
+    """The folders of a URDF's own package: its folder and, for the usual ``<package>/urdf/robot.urdf`` layout,
+    the package folder above it. A copy hybridctl writes elsewhere (a perturbed arm, corrected inertias) carries
+    them as package folders, so that its meshes are still the package's (:func:`hybridctl.viz.geometry.mesh_roots`)."""
+    here = Path(urdf_path).resolve().parent
+    return (str(here), str(here.parent)) if here.name == "urdf" else (str(here),)
 
 
 def cache_dir() -> Path:
@@ -840,8 +869,8 @@ def _home_from_srdf(model: pin.Model, srdf: str, posture: str = "") -> np.ndarra
     return postures[name or next(iter(postures))]
 
 
-def _build_full(urdf_path: Path, pkg: list[str], load_geometry: bool):
-    """(model, collision, visual) of the whole URDF; geometry that cannot be resolved is dropped."""
+def _build_full(urdf_path: Path, pkg: list[str], load_geometry: bool, warn: bool = True):
+    """(model, collision, visual) of the whole URDF; geometry that cannot be loaded is dropped, and said so."""
     try:
         if load_geometry:
             return pin.buildModelsFromUrdf(str(urdf_path), pkg)
@@ -849,9 +878,14 @@ def _build_full(urdf_path: Path, pkg: list[str], load_geometry: bool):
     except (RuntimeError, ValueError) as exc:
         if load_geometry:  # meshes that cannot be resolved should not prevent dynamics
             try:
-                return pin.buildModelFromUrdf(str(urdf_path)), None, None
+                full = pin.buildModelFromUrdf(str(urdf_path))
             except (RuntimeError, ValueError) as exc2:
                 raise URDFError(f"could not build a model from {str(urdf_path)!r}: {exc2}") from exc2
+            if warn:
+                why = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                warnings.warn(f"{str(urdf_path)!r}: its geometry could not be loaded ({why}); a viewer draws the arm "
+                              "as a stick figure", ModelWarning, stacklevel=4)
+            return full, None, None
         raise URDFError(f"could not build a model from {str(urdf_path)!r}: {exc}") from exc
 
 
@@ -1075,9 +1109,9 @@ def build_from_urdf(
     zero_range = _check_joints(facts, where, set(lock_joints))
     pkg = [str(p) for p in package_dirs]
     if fixes:  # both plants read the corrected arm (the MuJoCo plant and perturb read urdf_path)
-        pkg = pkg or [str(urdf_path.resolve().parent)]
+        pkg = list(dict.fromkeys([*pkg, *source_dirs(urdf_path)]))  # the copy's meshes are still the package's
         urdf_path = _corrected_urdf(urdf_path, fixes)
-    full, collision, visual = _build_full(urdf_path, pkg, load_geometry)
+    full, collision, visual = _build_full(urdf_path, pkg, load_geometry, warn)
     if full.nv == 0:
         raise URDFError(f"{where} has no movable joints")
     home_full = _apply_srdf(full, srdf, rotor_parameters)

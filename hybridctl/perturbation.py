@@ -87,6 +87,7 @@ from .models import (
     cache_dir,
     check_same_joints,
     inertia_floor,
+    source_dirs,
     unreadable_number,
 )
 
@@ -661,7 +662,7 @@ def _build(nominal, path: Path, src: Path, record: dict, load_geometry, name: st
     geometry = nominal.visual_model is not None if load_geometry is None else bool(load_geometry)
     actual = build_from_urdf(
         path,
-        package_dirs=nominal.package_dirs,
+        package_dirs=tuple(dict.fromkeys([*nominal.package_dirs, *source_dirs(src)])),  # its meshes: the nominal's
         name=name,
         lock_joints=nominal.locked_joints,
         q_lock=nominal.q_lock,

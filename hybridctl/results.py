@@ -29,7 +29,16 @@ import pinocchio as pin
 from ._io import atomic_open, dumps
 from .errors import HybridCtlError, ModelNotFoundError, ResultFileError
 from .metrics import l2_norm, summarize
-from .models import BUNDLED, RobotModel, as_robot_model, build_from_urdf, check_same_joints, erd_robot_names, load_model
+from .models import (
+    BUNDLED,
+    RobotModel,
+    as_robot_model,
+    build_from_urdf,
+    check_same_joints,
+    erd_robot_names,
+    load_model,
+    source_dirs,
+)
 from .perturbation import KEYWORDS as _PERTURB_KEYWORDS
 from .perturbation import perturb
 
@@ -132,7 +141,10 @@ class SimResult:
         """
         path = Path(path)
         if not path.is_file():
-            raise ResultFileError(f"no such result file: {str(path)!r}")
+            what = ("is a folder" if path.is_dir() else "is not a regular file (a device, FIFO or socket)"
+                    if path.exists() else None)
+            raise ResultFileError(f"{str(path)!r} {what}, not a result file" if what else
+                                  f"no such result file: {str(path)!r}")
         header = _declared_and_header(path)  # every member's declared shape checked before it is decompressed
         try:
             with np.load(path, allow_pickle=False) as z:
@@ -423,7 +435,8 @@ def _actual_of(nominal: RobotModel, meta: dict, urdf, where: str) -> RobotModel:
     if actual_urdf is None or unperturbed:
         return nominal
     if Path(actual_urdf).is_file():
-        pkg = tuple(nominal.package_dirs) + (str(Path(actual_urdf).resolve().parent),)
+        own = source_dirs(nominal.urdf_path) if nominal.urdf_path is not None else ()  # a copy's meshes: the nominal's
+        pkg = tuple(dict.fromkeys([*nominal.package_dirs, *own, str(Path(actual_urdf).resolve().parent)]))
         actual = build_from_urdf(
             Path(actual_urdf),
             package_dirs=pkg,

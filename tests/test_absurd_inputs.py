@@ -89,3 +89,28 @@ def test_an_absurd_com_spread_or_payload_is_refused(item, limit, capsys, tmp_pat
 def test_an_absurd_com_shift_is_refused():
     with pytest.raises(ParameterError, match="2 m"):
         hc.perturb(hc.presets["two_link"].nominal(), com_shift={"link1": (0.0, 0.0, 1e9)})
+
+
+_PEAK = """
+import resource, sys
+import hybridctl as hc
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:
+    hc.load_model(sys.argv[1], load_geometry=False)
+except hc.URDFError as exc:
+    print(str(exc), file=sys.stderr)
+print((resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) // 1024)
+"""
+
+
+def test_a_300000_link_urdf_is_refused_in_bounded_memory(tmp_path):
+    """The 90 MB chain is counted as a stream before it is parsed whole (the whole tree took 1.5 GB more than the
+    process had, in a process of its own here, to say the file is too long)."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "long.urdf"
+    path.write_text(_chain(300_000))
+    done = subprocess.run([sys.executable, "-c", _PEAK, str(path)], capture_output=True, text=True, timeout=120)
+    assert "300000 <link> elements" in done.stderr, done.stderr
+    assert int(done.stdout) < 200, f"peak memory rose {done.stdout} MiB reading a file it refuses"

@@ -64,3 +64,46 @@ def test_replay_html_does_not_embed_the_outside_mesh(tmp_path):
     with pytest.warns(ModelWarning, match="private.stl"):
         hc.viz.replay(path, html=tmp_path / "v.html", out=None)
     assert _meshfiles((tmp_path / "v.html").read_text()) == 0
+
+
+def test_replay_html_draws_the_actual_arms_own_meshes(tmp_path):
+    """The perturbed (actual) arm is written to the cache, its relative meshes made absolute: they are still the
+    package's own and are drawn (the old roots were the cache's and the URDF's folder, so a
+    ``<package>/urdf`` + ``<package>/meshes`` arm lost the actual arm's meshes with a false warning)."""
+    import warnings
+
+    urdf = _robot(tmp_path, "../meshes/inside.stl")
+    exp = hc.Experiment.from_preset(hc.robots.generic_preset(str(urdf)))
+    path = exp.run(exp.controller("ctc"), T=0.02).save(tmp_path / "run.npz")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", ModelWarning)
+        hc.viz.replay(path, html=tmp_path / "v.html", out=None)
+    assert _meshfiles((tmp_path / "v.html").read_text()) == 2  # the nominal's and the actual's
+
+
+def test_a_corrected_inertia_keeps_the_meshes(tmp_path):
+    """--fix-inertia writes the corrected URDF to the cache; its relative mesh paths still name the package's
+    meshes (they were left relative to the cache, where Pinocchio found nothing)."""
+    urdf = _robot(tmp_path, "../meshes/inside.stl")
+    text = urdf.read_text().replace('<inertia ixx="0" ixy="0" ixz="0" iyy="0" iyz="0" izz="0"/>',
+                                    '<inertia ixx="0.01" ixy="0" ixz="0" iyy="0.01" iyz="0" izz="0.03"/>', 1)
+    urdf.write_text(text)
+    with pytest.raises(hc.InertiaError):
+        hc.load_model(str(urdf))
+    with pytest.warns(ModelWarning):
+        robot = hc.load_model(str(urdf), fix_inertia=True)
+    assert any(g.meshPath.endswith("inside.stl") for g in robot.visual_model.geometryObjects)
+    with hc.viz.Viewer(robot, server=False, out=None) as viewer:
+        assert _meshfiles(viewer.static_html()) >= 1
+
+
+def test_a_mesh_that_cannot_be_loaded_is_said(tmp_path):
+    """A mesh file Pinocchio cannot read (here a text file) drops the robot's geometry: the viewer draws a stick
+    figure and says why (it did so without a word)."""
+    urdf = _robot(tmp_path, "../meshes/notes.stl")
+    (tmp_path / "robot" / "meshes" / "notes.stl").write_text("not a mesh\n")
+    robot = hc.load_model(str(urdf), load_geometry=False)
+    with pytest.warns(ModelWarning, match="geometry could not be loaded.*stick figure"):
+        viewer = hc.viz.Viewer(robot, server=False, out=None)
+    with viewer:
+        assert _meshfiles(viewer.static_html()) == 0

@@ -189,3 +189,19 @@ def test_a_run_shorter_than_its_arm_has_joints_loads_again(tmp_path):
     r.save(tmp_path / "run.npz")
     back = hc.SimResult.load(tmp_path / "run.npz")
     assert len(back.t) == 2 and back.saturation["count"].shape == (6,)
+
+
+def test_a_fifo_or_folder_is_named_for_what_it_is(tmp_path):
+    """A FIFO or a folder where a result should be is not "no such result file" (it exists): the error says
+    what it is, and a FIFO is never opened (no hang)."""
+    import os
+
+    fifo = tmp_path / "f.npz"
+    os.mkfifo(fifo)
+    with pytest.raises(ResultFileError, match=r"not a regular file \(a device, FIFO or socket\)"):
+        SimResult.load(fifo)
+    (tmp_path / "d.npz").mkdir()
+    with pytest.raises(ResultFileError, match="is a folder"):
+        SimResult.load(tmp_path / "d.npz")
+    with pytest.raises(ResultFileError, match="no such result file"):
+        SimResult.load(tmp_path / "missing.npz")

@@ -16,7 +16,7 @@ import numpy as np
 import pinocchio as pin
 
 from ..errors import FrameNotFoundError, HybridCtlError
-from ..models import RobotModel, build_from_urdf
+from ..models import RobotModel, build_from_urdf, cache_dir, source_dirs
 
 
 def _with_geometry(robot: RobotModel) -> RobotModel:
@@ -46,13 +46,14 @@ def _with_geometry(robot: RobotModel) -> RobotModel:
 def mesh_roots(robot: RobotModel) -> tuple[Path, ...]:
     """The folders a robot's meshes may come from: its package folders, its URDF's folder and, for the usual
     ``<package>/urdf/robot.urdf`` layout, the package folder above it. A folder that holds the user's home (``/``,
-    ``/home``, the home itself) is never a root: a URDF lying there does not make the whole home a package."""
+    ``/home``, the home itself) is never a root: a URDF lying there does not make the whole home a package. Nor is
+    hybridctl's cache, where the copies it writes lie (a perturbed arm, corrected inertias): a copy names its
+    meshes by absolute path and carries its source's package folders (:func:`hybridctl.models.source_dirs`)."""
     cands = [Path(d) for d in robot.package_dirs]
     if robot.urdf_path is not None:
-        here = Path(robot.urdf_path).resolve().parent
-        cands.append(here)
-        if here.name == "urdf":
-            cands.append(here.parent)
+        cands.extend(Path(d) for d in source_dirs(robot.urdf_path))
+    cache = cache_dir().resolve()
+    ours = (cache, cache.parent) if cache.parent.name == "hybridctl" else (cache,)  # ~/.cache/hybridctl/urdf
     try:
         home = Path.home().resolve()
     except (RuntimeError, OSError):  # pragma: no cover - no home
@@ -63,7 +64,7 @@ def mesh_roots(robot: RobotModel) -> tuple[Path, ...]:
             r = c.resolve()
         except OSError:
             continue
-        if r == Path(r.anchor) or (home is not None and (home == r or r in home.parents)):
+        if r == Path(r.anchor) or (home is not None and (home == r or r in home.parents)) or r in ours:
             continue
         if r not in roots:
             roots.append(r)

@@ -869,6 +869,15 @@ def _home_from_srdf(model: pin.Model, srdf: str, posture: str = "") -> np.ndarra
     return postures[name or next(iter(postures))]
 
 
+def _pinocchio_message(exc) -> str:
+    """The words of a Pinocchio/Coal exception without its C++ location lines ("From file:", "in function:",
+    "at line:"), on one line."""
+    lines = [ln.strip() for ln in str(exc).splitlines() if ln.strip()]
+    where = ("From file:", "in function:", "at line:")
+    words = [ln.removeprefix("message: ") for ln in lines if not ln.startswith(where)]
+    return " ".join(words) or type(exc).__name__
+
+
 def _build_full(urdf_path: Path, pkg: list[str], load_geometry: bool, warn: bool = True):
     """(model, collision, visual) of the whole URDF; geometry that cannot be loaded is dropped, and said so."""
     try:
@@ -882,7 +891,7 @@ def _build_full(urdf_path: Path, pkg: list[str], load_geometry: bool, warn: bool
             except (RuntimeError, ValueError) as exc2:
                 raise URDFError(f"could not build a model from {str(urdf_path)!r}: {exc2}") from exc2
             if warn:
-                why = (str(exc).strip().splitlines() or [type(exc).__name__])[0]
+                why = _pinocchio_message(exc)
                 warnings.warn(f"{str(urdf_path)!r}: its geometry could not be loaded ({why}); a viewer draws the arm "
                               "as a stick figure", ModelWarning, stacklevel=4)
             return full, None, None

@@ -107,3 +107,12 @@ def test_a_mesh_that_cannot_be_loaded_is_said(tmp_path):
         viewer = hc.viz.Viewer(robot, server=False, out=None)
     with viewer:
         assert _meshfiles(viewer.static_html()) == 0
+
+
+def test_the_geometry_warning_gives_pinocchios_reason_not_its_source_line(tmp_path):
+    from hybridctl.models import _pinocchio_message
+
+    exc = RuntimeError("From file: /project/src/mesh_loader/assimp.cpp\nin function: void coal::Loader::load()\n"
+                       "at line: 91\nmessage: Could not load resource /etc/hostname\nNo suitable reader found.\n")
+    assert _pinocchio_message(exc) == "Could not load resource /etc/hostname No suitable reader found."
+    assert _pinocchio_message(RuntimeError("")) == "RuntimeError"

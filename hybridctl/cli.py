@@ -35,7 +35,7 @@ import warnings
 
 from . import controllers
 from ._version import __version__
-from .errors import HybridCtlError, LiveError, ModelWarning, ParameterError, command_line_terms
+from .errors import HybridCtlError, LiveError, ModelWarning, ParameterError, command_line_terms, interrupt_of
 from .experiment import preset_reference
 
 DEFAULT_VIEWER_PORT = 7000
@@ -543,6 +543,11 @@ def main(argv=None) -> int:
         return 2
     except KeyboardInterrupt as exc:  # a campaign's message says how to resume it
         print(f"interrupted: {exc}" if str(exc) else "interrupted", file=sys.stderr)
+        return 130
+    except SystemError as exc:  # a Ctrl-C inside a compiled (numba) call comes out as a SystemError
+        if interrupt_of(exc) is None:
+            raise
+        print("interrupted", file=sys.stderr)
         return 130
     except BrokenPipeError:  # `hybridctl ... | head`: the reader left; nothing to report
         _quiet_stdout()

@@ -181,7 +181,27 @@ class LiveError(HybridCtlError, RuntimeError):
         self.timing = timing
 
 
+def interrupt_of(exc: BaseException) -> KeyboardInterrupt | None:
+    """The KeyboardInterrupt ``exc`` came of, or None: a SIGINT that lands inside a compiled (numba) call comes out
+    as ``SystemError: ... returned a result with an exception set``, the KeyboardInterrupt its ``__cause__``."""
+    for _ in range(32):
+        if exc is None or isinstance(exc, KeyboardInterrupt):
+            return exc
+        exc = exc.__cause__ or exc.__context__
+    return None
+
+
+def raise_if_interrupted(exc: BaseException) -> None:
+    """Raise KeyboardInterrupt if ``exc`` came of one (:func:`interrupt_of`). A handler that records a run's error
+    calls this first, so that a Ctrl-C is never taken for a failed run."""
+    ki = interrupt_of(exc)
+    if ki is not None:
+        raise KeyboardInterrupt(*ki.args) from None
+
+
 __all__ = [
+    "interrupt_of",
+    "raise_if_interrupted",
     "HybridCtlError",
     "ModelNotFoundError",
     "URDFError",

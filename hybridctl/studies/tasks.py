@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..errors import HybridCtlError, ModelNotFoundError, ParameterError
+from ..errors import HybridCtlError, ModelNotFoundError, ParameterError, raise_if_interrupted
 from ..experiment import Experiment
 from . import certified as _cc
 
@@ -196,6 +196,7 @@ def _record(rec: dict, r, dt: float, actual) -> dict:
 
 
 def _error(rec: dict, exc: Exception) -> dict:
+    raise_if_interrupted(exc)  # a Ctrl-C inside the compiled loop is not the run's error
     if isinstance(exc, HybridCtlError):
         rec.update({"status": "error", "error": f"{type(exc).__name__}: {exc}", "diverged": False})
     else:  # one odd sample must not end a night-long campaign; it is recorded
@@ -309,7 +310,8 @@ def _run_lockstep(tasks: list) -> list:
                 plants_, proto, exp0.reference, exp0.T, q0=exp0.q0, v0=exp0.v0, disturbance=exp0.disturbance,
                 dt=exp0.dt, measure=[exp.measure for _, _, exp in ready], on_divergence="return", on_error="return",
                 progress=False, meta=[{**exp.meta, "sample": tasks[j].sample["index"]} for j, _, exp in ready])
-        except Exception:  # noqa: BLE001 - e.g. a plant kind that cannot be batched: the runs one by one
+        except Exception as exc:  # noqa: BLE001 - e.g. a plant kind that cannot be batched: the runs one by one
+            raise_if_interrupted(exc)
             return [run_one(t) for t in tasks]
         for (j, actual, exp), r in zip(ready, results):
             if isinstance(r, Exception):

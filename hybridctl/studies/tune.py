@@ -54,7 +54,7 @@ from pathlib import Path
 import numpy as np
 
 from .._io import atomic_write, read_bounded, write_json
-from ..errors import CampaignError, HybridCtlError, OptionalDependencyError, ParameterError
+from ..errors import CampaignError, HybridCtlError, OptionalDependencyError, ParameterError, raise_if_interrupted
 from ..experiment import Experiment
 from . import _pool, _store
 from ._settings import check_horizon, model_flags, seed_value, workers_value
@@ -220,6 +220,7 @@ def evaluate(task: dict) -> dict:
     except HybridCtlError as exc:
         rec.update(status="error", diverged=False, error=f"{type(exc).__name__}: {exc}")
     except Exception as exc:  # noqa: BLE001 - one odd point must not end the study; it is recorded and scored
+        raise_if_interrupted(exc)  # a Ctrl-C inside the compiled loop is not the point's error
         rec.update(status="error", diverged=False, error=f"internal {type(exc).__name__}: {exc} (please report)")
     rec["design"] = {k: DESIGN_STATS[k] - before[k] for k in DESIGN_STATS}
     rec["wall_time"] = time.perf_counter() - t0

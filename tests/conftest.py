@@ -44,3 +44,14 @@ def ur5():
 @pytest.fixture(scope="session")
 def rng():
     return np.random.default_rng(12345)
+
+
+@pytest.fixture
+def write(tmp_path):
+    """A URDF text written to a file of the test's own folder; its path."""
+    def _write(text, name="vendor.urdf"):
+        p = tmp_path / name
+        p.write_text(text)
+        return str(p)
+
+    return _write

@@ -117,9 +117,7 @@ def test_sweep_refuses_the_certificate_before_any_run(name, good, tmp_path, caps
     d = copy.deepcopy(good)
     mutate(d)
     (tmp_path / "c.json").write_text(json.dumps(d))
-    rc = main(["sweep", "--robot", "two_link", "--controllers", "hybrid", "--samples", "2", "--duration", "0.3",
-               "--workers", "1", "--out", str(tmp_path / "o"), "--certificate", str(tmp_path / "c.json")])
-    err = capsys.readouterr().err.strip()
+    rc, err = _sweep(tmp_path, capsys, tmp_path / "c.json")
     assert rc == 2 and field in err and "Traceback" not in err and "\n" not in err, err
     assert not (tmp_path / "o").exists()
 
@@ -225,14 +223,19 @@ def test_a_spread_edited_downward_still_verifies(good, nominal):
     assert Certificate.from_dict(d, nominal).certified_spread.mass == good["certified_spread"]["mass"] * 0.5
 
 
+def _sweep(tmp_path, capsys, certificate) -> tuple[int, str]:
+    """`hybridctl sweep` of the two-link arm under ``certificate``: its exit code and what it printed on stderr."""
+    rc = main(["sweep", "--robot", "two_link", "--controllers", "hybrid", "--samples", "2", "--duration", "0.3",
+               "--workers", "1", "--out", str(tmp_path / "o"), "--certificate", str(certificate)])
+    return rc, capsys.readouterr().err.strip()
+
+
 def test_the_cover_states_edited_are_refused_by_the_sweep(good, tmp_path, capsys):
     """States moved off the campaign's reference (here: all at the first one) with the spread inflated."""
     d = copy.deepcopy(good)
     d["cover"]["q"] = [d["cover"]["q"][0]] * len(d["cover"]["q"])
     (tmp_path / "c.json").write_text(json.dumps(d))
-    rc = main(["sweep", "--robot", "two_link", "--controllers", "hybrid", "--samples", "2", "--duration", "0.3",
-               "--workers", "1", "--out", str(tmp_path / "o"), "--certificate", str(tmp_path / "c.json")])
-    err = capsys.readouterr().err.strip()
+    rc, err = _sweep(tmp_path, capsys, tmp_path / "c.json")
     assert rc == 2 and "'cover." in err and "Traceback" not in err and "\n" not in err, err
     assert not (tmp_path / "o").exists()
 
@@ -247,9 +250,7 @@ def test_a_certificate_along_another_reference_is_refused_by_the_sweep(nominal, 
     cert = certify(nominal, Spread(mass=0.05, com=0.002), still, gains=(TWO.Kp, TWO.Kv), horizon=2.0, states=12,
                    plants=20, try_gains=())
     f = cert.save(tmp_path / "still.json")
-    rc = main(["sweep", "--robot", "two_link", "--controllers", "hybrid", "--samples", "2", "--duration", "0.3",
-               "--workers", "1", "--out", str(tmp_path / "o"), "--certificate", str(f)])
-    err = capsys.readouterr().err.strip()
+    rc, err = _sweep(tmp_path, capsys, f)
     assert rc == 2 and "reference" in err and "Traceback" not in err and "\n" not in err, err
 
 
@@ -257,9 +258,7 @@ def test_sweep_refuses_a_spread_edited_upward_before_any_run(good, tmp_path, cap
     d = copy.deepcopy(good)
     _spread_times(2.0)(d)
     (tmp_path / "c.json").write_text(json.dumps(d))
-    rc = main(["sweep", "--robot", "two_link", "--controllers", "hybrid", "--samples", "2", "--duration", "0.3",
-               "--workers", "1", "--out", str(tmp_path / "o"), "--certificate", str(tmp_path / "c.json")])
-    err = capsys.readouterr().err.strip()
+    rc, err = _sweep(tmp_path, capsys, tmp_path / "c.json")
     assert rc == 2 and "'cover." in err and "Traceback" not in err and "\n" not in err, err
     assert not (tmp_path / "o").exists()
 

@@ -39,15 +39,6 @@ def _arm(d1: str = '<dynamics damping="0.4" friction="0.3"/>', d2: str = '<dynam
 """
 
 
-@pytest.fixture
-def write(tmp_path):
-    def _write(text, name="vendor.urdf"):
-        p = tmp_path / name
-        p.write_text(text)
-        return str(p)
-
-    return _write
-
 
 def _cli(argv, capsys):
     from hybridctl.cli import main

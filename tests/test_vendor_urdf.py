@@ -43,15 +43,6 @@ def _arm(flange: str = _inertial("0", "0.2", "0 0 0"), j2_extra: str = "") -> st
 """
 
 
-@pytest.fixture
-def write(tmp_path):
-    def _write(text, name="vendor.urdf"):
-        p = tmp_path / name
-        p.write_text(text)
-        return str(p)
-
-    return _write
-
 
 # -- defect 1: a zero-mass link that carries inertia ----------------------------------------------------
 def test_zero_mass_link_with_inertia_is_warned_and_both_engines_keep_its_inertia(write):
